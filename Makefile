@@ -1,0 +1,41 @@
+# Two commands do everything on a fresh Debian 12 / CPython 3.11 machine:
+#   make demo   set up .venv + colcon workspace, then run the main job
+#   make test   set up .venv + colcon workspace, then run the whole test suite
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := $(CURDIR)/.venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.requirements-stamp
+WS := $(CURDIR)/ros2_ws
+PKGS := auv_dive_msgs_py auv_dive_observer auv_dive_mpc auv_dive_sim
+PKG_SOURCES := $(shell find $(PKGS) -name '*.py' -o -name package.xml -o -name setup.cfg 2>/dev/null)
+DEMO_OUT ?= runs/demo
+
+.PHONY: setup build demo test bench clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt
+	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+# colcon builds the four ament_python packages the ROS way (lib/<pkg>/<exe> for `ros2 run`).
+build: $(WS)/install/.build-stamp
+
+$(WS)/install/.build-stamp: $(STAMP) $(PKG_SOURCES)
+	cd $(WS) && PATH=$(VENV)/bin:$$PATH $(VENV)/bin/colcon --log-base log build --symlink-install --event-handlers console_direct- >/dev/null
+	touch $@
+
+demo: build
+	$(VENV)/bin/auv-dive simulate --case 2 --out $(DEMO_OUT)
+
+test: build
+	$(PY) -m pytest tests -q
+
+bench: build
+	$(VENV)/bin/auv-dive bench --json
+
+clean:
+	rm -rf $(VENV) $(WS)/build $(WS)/install $(WS)/log
