@@ -1,0 +1,127 @@
+"""The scenario of a run: every option of `auv-dive simulate`, validated once.
+
+Part of the contract: the simulator, observer and controller nodes take these
+fields as ROS parameters and validate them here, in one place.
+
+The same Scenario drives the in-process runner, the node parameters of a graph
+run and the metrics, so a run is described in exactly one place.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+from .errors import BadInput
+from .model import PRESETS, TS_PAPER
+
+CASES = (1, 2)
+OBSERVERS = ("nroo", "foo", "truth")
+CONTROLLERS = ("mpc-nmol", "nmpc")
+TUNINGS = ("default", "paper")
+GAINS = ("auto", "paper", "lmi")
+
+
+def _finite(name, v, *, positive=False, nonneg=False):
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise BadInput(f"{name} must be a number, got {v!r}") from None
+    if not math.isfinite(f):
+        raise BadInput(f"{name} must be finite, got {v!r}")
+    if positive and f <= 0:
+        raise BadInput(f"{name} must be > 0, got {v!r}")
+    if nonneg and f < 0:
+        raise BadInput(f"{name} must be >= 0, got {v!r}")
+    return f
+
+
+def _choice(name, v, choices):
+    if v not in choices:
+        raise BadInput(f"unknown {name} {v!r} (choose from {', '.join(map(str, choices))})")
+    return v
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Case 1 = no waves, Case 2 = waves (paper section 5.2)."""
+
+    case: int = 2
+    observer: str = "nroo"
+    controller: str = "mpc-nmol"
+    tuning: str = "default"
+    plant: str = "remus"
+    duration: float = 60.0
+    seed: int = 0
+    Ts: float = TS_PAPER
+    Hs: float = 0.88
+    beta_deg: float = 45.0
+    n_waves: int = 271
+    z_ref: float = 5.0
+    theta_ref_deg: float = 0.0
+    sigma_z: float = 0.0
+    sigma_theta_deg: float = 0.0
+    observer_gain: str = "auto"
+
+    def __post_init__(self):
+        try:
+            case = int(self.case)
+        except (TypeError, ValueError):
+            raise BadInput(f"unknown case {self.case!r} (choose from 1, 2)") from None
+        object.__setattr__(self, "case", _choice("case", case, CASES))
+        _choice("observer", self.observer, OBSERVERS)
+        _choice("controller", self.controller, CONTROLLERS)
+        _choice("tuning", self.tuning, TUNINGS)
+        _choice("plant", self.plant, PRESETS)
+        _choice("observer gain", self.observer_gain, GAINS)
+        for name in ("duration", "Ts"):
+            object.__setattr__(self, name, _finite(name, getattr(self, name), positive=True))
+        for name in ("Hs", "sigma_z", "sigma_theta_deg"):
+            object.__setattr__(self, name, _finite(name, getattr(self, name), nonneg=True))
+        for name in ("beta_deg", "z_ref", "theta_ref_deg"):
+            object.__setattr__(self, name, _finite(name, getattr(self, name)))
+        try:
+            n = int(self.n_waves)
+            s = int(self.seed)
+        except (TypeError, ValueError):
+            raise BadInput(f"n_waves and seed must be integers, got {self.n_waves!r}, {self.seed!r}") from None
+        if n < 1 or n != float(self.n_waves):
+            raise BadInput(f"n_waves must be an integer >= 1, got {self.n_waves!r}")
+        if s < 0:
+            raise BadInput(f"seed must be >= 0, got {self.seed!r}")
+        object.__setattr__(self, "n_waves", n)
+        object.__setattr__(self, "seed", s)
+        if self.plant == "paper" and abs(self.Ts - TS_PAPER) > 1e-12:
+            raise BadInput(f"Ts {self.Ts!r}: the paper plant is the printed model at Ts = {TS_PAPER}")
+        if self.duration < self.Ts:
+            raise BadInput(f"duration {self.duration!r} s is shorter than one sample ({self.Ts} s)")
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps: samples t_0 .. t_{K-1}."""
+        return int(round(self.duration / self.Ts))
+
+    @property
+    def Ts_ns(self) -> int:
+        return int(round(self.Ts * 1e9))
+
+    @property
+    def gain_method(self) -> str:
+        """The NROO/FOO gain: `--tuning paper` uses the printed NROO gain (SPEC s7)."""
+        if self.observer_gain != "auto":
+            return self.observer_gain
+        return "paper" if self.tuning == "paper" else "lmi"
+
+    @property
+    def waves_on(self) -> bool:
+        return self.case == 2
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Scenario":
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise BadInput(f"unknown scenario option(s): {', '.join(sorted(unknown))}")
+        return cls(**d)

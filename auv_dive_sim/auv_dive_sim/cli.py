@@ -1,0 +1,181 @@
+"""`auv-dive`: the command line of the AUV diving SIL (SPEC s7).
+
+Every subcommand exits 0 on success and 2 on bad input with a one-line reason
+on stderr; a result promised as a whole (a bag, metrics.json) is written to a
+temporary name and moved into place only when complete.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from auv_dive_msgs_py.errors import BadInput
+
+from auv_dive_msgs_py.scenario import CASES, CONTROLLERS, GAINS, OBSERVERS, TUNINGS, Scenario
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr and exit 2."""
+
+    def error(self, message):
+        raise BadInput(message)
+
+
+def _print_json(obj) -> None:
+    json.dump(obj, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+
+
+def _add_scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--case", type=int, default=2, help="1 = no waves, 2 = waves (default 2)")
+    p.add_argument("--observer", default="nroo", help=f"{'|'.join(OBSERVERS)} (default nroo)")
+    p.add_argument("--controller", default="mpc-nmol", help=f"{'|'.join(CONTROLLERS)} (default mpc-nmol)")
+    p.add_argument("--tuning", default="default", help=f"{'|'.join(TUNINGS)} (default default)")
+    p.add_argument("--plant", default="remus", help="paper|remus (default remus)")
+    p.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
+    p.add_argument("--seed", type=int, default=0, help="wave/noise seed (default 0)")
+    p.add_argument("--hs", type=float, default=0.88, dest="Hs", help="significant wave height, m (default 0.88)")
+    p.add_argument("--beta", type=float, default=45.0, dest="beta_deg", help="wave heading, deg (default 45)")
+    p.add_argument("--n-waves", type=int, default=271, dest="n_waves", help="wave components (default 271)")
+    p.add_argument("--depth-ref", type=float, default=5.0, dest="z_ref", help="depth setpoint, m (default 5)")
+    p.add_argument("--pitch-ref", type=float, default=0.0, dest="theta_ref_deg", help="pitch setpoint, deg (default 0)")
+    p.add_argument("--sigma-z", type=float, default=0.0, dest="sigma_z", help="depth sensor noise std, m")
+    p.add_argument("--sigma-theta", type=float, default=0.0, dest="sigma_theta_deg", help="pitch sensor noise std, deg")
+    p.add_argument("--observer-gain", default="auto", dest="observer_gain",
+                   help=f"{'|'.join(GAINS)}: auto = printed G with --tuning paper, synthesised otherwise")
+
+
+def _scenario(args) -> Scenario:
+    return Scenario(
+        case=args.case, observer=args.observer, controller=args.controller, tuning=args.tuning,
+        plant=args.plant, duration=args.duration, seed=args.seed, Hs=args.Hs, beta_deg=args.beta_deg,
+        n_waves=args.n_waves, z_ref=args.z_ref, theta_ref_deg=args.theta_ref_deg, sigma_z=args.sigma_z,
+        sigma_theta_deg=args.sigma_theta_deg, observer_gain=args.observer_gain,
+    )
+
+
+def cmd_model(args) -> int:
+    from auv_dive_msgs_py.model import get_model
+
+    model = get_model(args.preset, args.ts)
+    if args.json:
+        _print_json(model.to_json())
+    else:
+        import numpy as np
+
+        np.set_printoptions(precision=5, suppress=True)
+        print(f"preset {model.preset}, Ts = {model.Ts} s, U = {model.U} m/s")
+        print("A =\n", model.A, "\nB =", model.B, "\nD =\n", model.D, "\ng_coeffs =\n", model.g_coeffs)
+        print("eigenvalues of A:", np.round(model.eigenvalues.real, 5))
+    return 0
+
+
+def cmd_observer_gain(args) -> int:
+    from auv_dive_observer import gain_report
+
+    rep = gain_report(args.method, preset=args.preset)
+    if args.json:
+        _print_json(rep)
+    else:
+        for k in ("G", "gamma1", "eps1", "lmi_max_eig", "error_spectral_radius"):
+            print(f"{k}: {rep[k]}")
+    return 0
+
+
+def _check_out(out: str) -> str:
+    out = os.path.abspath(out)
+    if os.path.exists(out) and os.listdir(out):
+        raise BadInput(f"output directory {out} exists and is not empty")
+    parent = os.path.dirname(out)
+    os.makedirs(parent, exist_ok=True)
+    if not os.access(parent, os.W_OK):
+        raise BadInput(f"output directory {out} is not writable")
+    return out
+
+
+def cmd_simulate(args) -> int:
+    sc = _scenario(args)
+    out = _check_out(args.out)
+    from .session import run_inprocess
+
+    metrics = run_inprocess(sc, out, figures=not args.no_figures, quiet=args.quiet)
+    if not args.quiet:
+        d = metrics["depth"]
+        print(f"wrote {out}: settling {d['settling_time_s']} s, final depth error {d['final_error_m']:.4f} m, "
+              f"peak elevator {metrics['elevator']['max_abs_deg']:.2f} deg")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .bagio import log_from_bag
+    from .figures import plot_run
+    from .metrics import compute_metrics
+    from .session import rate_limit_of, write_json_atomic
+
+    if not os.path.exists(args.bag):
+        raise BadInput(f"no such bag: {args.bag}")
+    out = os.path.abspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    log = log_from_bag(args.bag)
+    metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(log.scenario))
+    write_json_atomic(os.path.join(out, "metrics.json"), metrics)
+    if not args.no_figures:
+        plot_run(log, out)
+    note = " (the bag was cut short: metrics cover what is there)" if log.truncated else ""
+    print(f"wrote {out}/metrics.json from {len(log.t)} samples{note}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="auv-dive", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    m = sub.add_parser("model", help="the design model of a preset (eq. 70 / eq. 4-5)")
+    m.add_argument("--preset", default="remus", help="paper|remus")
+    m.add_argument("--ts", type=float, default=0.01, help="sampling period, s (remus only; default 0.01)")
+    m.add_argument("--json", action="store_true")
+    m.set_defaults(func=cmd_model)
+
+    g = sub.add_parser("observer-gain", help="NROO gain: check the printed certificate or synthesise one")
+    g.add_argument("--method", default="paper", help="paper|lmi")
+    g.add_argument("--preset", default="paper", help="paper|remus")
+    g.add_argument("--json", action="store_true")
+    g.set_defaults(func=cmd_observer_gain)
+
+    s = sub.add_parser("simulate", help="in-process closed loop, recorded like a graph run")
+    _add_scenario_args(s)
+    s.add_argument("--out", required=True, help="output directory (bag/, metrics.json, figures)")
+    s.add_argument("--no-figures", action="store_true")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_simulate)
+
+    r = sub.add_parser("report", help="metrics.json and figures from any bag with the SPEC s4 topics")
+    r.add_argument("bag", help="bag directory (rosbag2 layout) or .mcap file")
+    r.add_argument("--out", required=True)
+    r.add_argument("--no-figures", action="store_true")
+    r.set_defaults(func=cmd_report)
+    return p
+
+
+def main(argv=None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except BadInput as e:
+        print(f"auv-dive: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("auv-dive: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - the edge never shows a traceback
+        if os.environ.get("AUV_DIVE_DEBUG"):
+            raise
+        print(f"auv-dive: internal error: {type(e).__name__}: {e} (set AUV_DIVE_DEBUG=1 for a traceback)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""In-process closed loop: plant + waves + sensors -> observer -> controller.
+
+The order of operations at each sample t_k is the lockstep contract of the node
+graph (SPEC s4), so a lockstep graph run reproduces this loop:
+
+1. the sim measures y(k) of the true state and publishes it (with /clock,
+   ground truth);
+2. the observer turns (y(k), u(k-1)) into x^(k);
+3. the controller turns x^(k) into u(k), stamped t_k;
+4. the sim applies u(k) over [t_k, t_k+1) and records the wave load it used.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from auv_dive_msgs_py.model import get_model
+
+from auv_dive_msgs_py.scenario import Scenario
+
+
+@dataclass
+class RunLog:
+    """Everything a run produced, one row per sample t_k (SI units, radians)."""
+
+    scenario: Scenario
+    t: np.ndarray
+    x: np.ndarray          # true state at t_k
+    y: np.ndarray          # measurement at t_k
+    xhat: np.ndarray       # estimate at t_k
+    delta_cmd: np.ndarray  # command u(k) answering t_k
+    delta: np.ndarray      # elevator angle applied over [t_k, t_k+1)
+    wave: np.ndarray       # [Z_wave, M_wave] over [t_k, t_k+1)
+    solve_time_us: np.ndarray
+    qp_iterations: np.ndarray
+    converged: np.ndarray
+    max_violation: np.ndarray
+    fallback: list = field(default_factory=list)
+    observer_faults: list = field(default_factory=list)
+    truncated: bool = False
+
+    @property
+    def reference(self) -> np.ndarray:
+        sc = self.scenario
+        return np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
+
+
+def build_plant(sc: Scenario):
+    """Plant, waves and sensors of a scenario (used by the runner and sim node)."""
+    from .plant import make_plant
+    from .sensors import Sensors
+    from .waves import SeaState, WaveField
+
+    waves = None
+    if sc.waves_on:
+        waves = WaveField(SeaState(Hs=sc.Hs, beta_deg=sc.beta_deg, N=sc.n_waves, seed=sc.seed), U=get_model(sc.plant, sc.Ts).U)
+    plant = make_plant(sc.plant, Ts=sc.Ts, waves=waves)
+    # The sensor noise stream is seeded apart from the waves so turning noise on
+    # does not change the sea.
+    sensors = Sensors(sigma_z=sc.sigma_z, sigma_theta=np.deg2rad(sc.sigma_theta_deg), seed=sc.seed + 1_000_003)
+    return plant, sensors
+
+
+def build_observer(sc: Scenario):
+    """The estimator of a scenario, or None for --observer truth."""
+    if sc.observer == "truth":
+        return None
+    from auv_dive_observer import make_observer
+
+    return make_observer(sc.observer, get_model(sc.plant, sc.Ts), method=sc.gain_method)
+
+
+def build_controller(sc: Scenario):
+    from auv_dive_mpc import make_controller
+
+    return make_controller(sc.controller, get_model(sc.plant, sc.Ts), tuning=sc.tuning)
+
+
+def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
+    """Run the closed loop of `sc` in process; `sink` (a BagSink) records the topics."""
+    plant, sensors = build_plant(sc)
+    observer = build_observer(sc)
+    controller = build_controller(sc)
+    ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
+    K = sc.steps
+    Ts_ns = sc.Ts_ns
+    log = RunLog(
+        scenario=sc, t=np.arange(K) * sc.Ts, x=np.zeros((K, 4)), y=np.zeros((K, 2)),
+        xhat=np.zeros((K, 4)), delta_cmd=np.zeros(K), delta=np.zeros(K), wave=np.zeros((K, 2)),
+        solve_time_us=np.zeros(K), qp_iterations=np.zeros(K, int), converged=np.ones(K, bool),
+        max_violation=np.zeros(K),
+    )
+    if sink is not None:
+        sink.reference(0, ref)
+    # Pitch travels as a quaternion between nodes; give the in-process loop the
+    # same doubles a graph run sees so the two runs stay bit-identical.
+    from auv_dive_msgs_py.convert import pitch_as_transported
+
+    u_prev = 0.0
+    for k in range(K):
+        t_ns = k * Ts_ns
+        x = plant.x
+        y = sensors.measure(x)
+        y[1] = pitch_as_transported(y[1])
+        if sink is not None:
+            sink.clock(t_ns)
+            sink.measurement(t_ns, y, sensors.covariance)
+            sink.ground_truth(t_ns, x)
+        if observer is None:
+            xhat = x.copy()
+            fault = None
+        else:
+            xhat = np.array(observer.update(y, u_prev), float)
+            fault = getattr(observer, "last_fault", None)
+        xhat[3] = pitch_as_transported(xhat[3])
+        if sink is not None:
+            sink.state_estimate(t_ns, xhat)
+        res = controller.step(xhat, ref)
+        u = float(res.delta)
+        if sink is not None:
+            sink.elevator_cmd(t_ns, u)
+            sink.mpc_diagnostics(t_ns, res)
+        plant.step(u)
+        if sink is not None:
+            sink.wave_wrench(t_ns, plant.last_wave)
+        log.x[k] = x
+        log.y[k] = y
+        log.xhat[k] = xhat
+        log.delta_cmd[k] = u
+        log.delta[k] = plant.delta
+        log.wave[k] = plant.last_wave
+        log.solve_time_us[k] = res.solve_time_us
+        log.qp_iterations[k] = res.iterations
+        log.converged[k] = bool(res.converged)
+        log.max_violation[k] = res.max_violation
+        if res.fallback:
+            log.fallback.append((k, res.fallback))
+        if fault:
+            log.observer_faults.append((k, fault))
+        u_prev = u
+        if progress is not None and k % 1000 == 0:
+            progress(k, K)
+    return log

@@ -1,0 +1,50 @@
+"""Shared test helpers: run the CLI as a user would, isolate DDS traffic."""
+from __future__ import annotations
+
+import os
+import random
+import subprocess
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+VENV_BIN = os.path.dirname(sys.executable)
+
+# One DDS domain per test session, on localhost only, so concurrent runs and
+# other ROS 2 users on this machine never see our traffic (SPEC s6).
+_DOMAIN = int(os.environ.get("AUV_DIVE_TEST_DOMAIN", random.Random(os.getpid()).randint(1, 101)))
+
+
+def isolated_env(**extra) -> dict:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(_DOMAIN)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    env["PATH"] = VENV_BIN + os.pathsep + env.get("PATH", "")
+    env.update({k: str(v) for k, v in extra.items()})
+    return env
+
+
+def run_cli(*args, timeout=600, check=False, **kw):
+    """Run `auv-dive ARGS` in a subprocess; return CompletedProcess (text)."""
+    cmd = [os.path.join(VENV_BIN, "auv-dive"), *map(str, args)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=isolated_env(), cwd=kw.get("cwd", REPO))
+    if check and p.returncode != 0:
+        raise AssertionError(f"{cmd} failed ({p.returncode}):\n{p.stderr}")
+    return p
+
+
+def assert_bad_input(p, *needles):
+    """Exit 2 and exactly one line on stderr naming the bad value."""
+    assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, p.stderr
+    assert "Traceback" not in p.stderr
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+
+
+@pytest.fixture(scope="session")
+def ros_env():
+    return isolated_env()
