@@ -19,6 +19,7 @@ $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	printf '%s\n' $(addprefix $(CURDIR)/,$(PKGS)) > "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/auv_dive_src.pth"
 	touch $(STAMP)
 
 # colcon builds the four ament_python packages the ROS way (lib/<pkg>/<exe> for `ros2 run`).

@@ -111,7 +111,7 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
         raise BadInput(f"bag {bag_dir} lacks topic(s) {', '.join(missing)}")
     Ts_ns = scenario.Ts_ns
     rows: dict[str, dict[int, object]] = {t: {} for t in RECORDED}
-    for topic, msg in B.read_messages(bag_dir, topics=[t for t in RECORDED if t in have]):
+    for topic, _type, _log_ns, _pub_ns, msg in B.read_messages(bag_dir, topics=[t for t in RECORDED if t in have]):
         if topic == C.GROUND_TRUTH or topic == C.STATE_ESTIMATE:
             t_ns, v = cv.odometry_to_x(msg)
         elif topic == C.MEASUREMENT:
@@ -160,5 +160,6 @@ def applied_elevator(cmd: np.ndarray, scenario: Scenario) -> np.ndarray:
     plant = make_plant(scenario.plant, Ts=scenario.Ts)
     out = np.empty(len(cmd))
     for i, u in enumerate(cmd):
-        out[i] = plant.actuate(u)
+        plant.step(u)  # calm water: only the actuator state matters here
+        out[i] = plant.delta
     return out

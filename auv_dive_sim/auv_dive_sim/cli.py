@@ -166,6 +166,8 @@ def main(argv=None) -> int:
     except BadInput as e:
         print(f"auv-dive: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `auv-dive ... | head`: the reader left, nothing to report
+        return 0
     except KeyboardInterrupt:
         print("auv-dive: interrupted", file=sys.stderr)
         return 130

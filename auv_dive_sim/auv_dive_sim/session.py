@@ -34,7 +34,7 @@ def rate_limit_of(sc: Scenario) -> float:
 
 def run_inprocess(sc: Scenario, out: str, figures: bool = True, quiet: bool = True) -> dict:
     """`auv-dive simulate`: closed loop in process, recorded to out/bag like a graph run."""
-    from .bagsink import BagSink
+    from .bagio import BagSink
     from .runner import simulate
 
     os.makedirs(out, exist_ok=True)

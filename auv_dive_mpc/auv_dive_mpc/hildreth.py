@@ -1,0 +1,168 @@
+"""Hildreth's dual QP procedure, eq. (59)-(69), and an exact reference solver.
+
+Primal:  min 1/2 u' E u + u' F   s.t.  M u <= gamma            (eq. 57)
+Dual:    min_{lambda >= 0} 1/2 lambda' H lambda + lambda' K    (eq. 64-66)
+         H = M E^-1 M',  K = gamma + M E^-1 F = gamma - M eta,  eta = -E^-1 F
+Hildreth = Gauss-Seidel coordinate descent on the dual (eq. 67-68), then
+u = eta - E^-1 M' lambda* (eq. 69).
+
+Additions to the paper (errata E11, E12):
+* step (d) of section 4.4: if eta satisfies M eta <= gamma, return it;
+* rows with h_ii = 0 (zero rows of M) are skipped, never divided by (E11);
+* an iteration cap and a relative stopping test
+  ||lambda(k+1) - lambda(k)|| <= tol ||lambda(k+1)||; the result says whether it
+  converged and reports the largest constraint violation max(M u - gamma, 0)
+  (E12: dependent active constraints make Hildreth stall; Remark 8);
+* warm start from given multipliers (the previous sample's).
+``solve_exact`` solves the same QP with DAQP (dual active set, exact up to
+round-off) for cross-checks and as ``qp_solver="daqp"``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Constraint rows with |row| below this are treated as empty (E11).
+ZERO_ROW = 1e-14
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """Outcome of one QP solve."""
+
+    u: np.ndarray            # minimiser (or the best iterate when not converged)
+    lam: np.ndarray          # multipliers, one per row of M
+    iterations: int          # Hildreth sweeps (0: unconstrained optimum feasible)
+    converged: bool
+    max_violation: float     # max(M u - gamma, 0)
+    active: int              # rows with lambda > 0
+    status: str              # "unconstrained" | "optimal" | "max-iter" | "infeasible" | ...
+
+
+def _violation(M: np.ndarray, gamma: np.ndarray, u: np.ndarray) -> float:
+    if M.shape[0] == 0:
+        return 0.0
+    v = float(np.max(M @ u - gamma))
+    return v if v > 0.0 else 0.0
+
+
+def hildreth(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
+             lam0: np.ndarray | None = None, max_iter: int = 500, tol: float = 1e-10,
+             feas_tol: float = 1e-12, Einv: np.ndarray | None = None) -> QPResult:
+    """Hildreth's procedure (eq. 64-69) with the checks of E11/E12.
+
+    ``feas_tol`` is the slack allowed in the unconstrained check of step (d).
+    """
+    if Einv is None:
+        Einv = np.linalg.inv(E)
+    eta = -(Einv @ F)
+    m = M.shape[0]
+    if m == 0:
+        return QPResult(eta, np.zeros(0), 0, True, 0.0, 0, "unconstrained")
+    Meta = M @ eta
+    if np.all(Meta <= gamma + feas_tol):                     # step (d)
+        return QPResult(eta, np.zeros(m), 0, True, 0.0, 0, "unconstrained")
+    P = Einv @ M.T                                            # E^-1 M'
+    H = M @ P
+    K = gamma - Meta
+    if lam0 is None or len(lam0) != m:
+        lam = [0.0] * m
+    else:
+        lam = [x if x > 0.0 and math.isfinite(x) else 0.0 for x in np.asarray(lam0, float).tolist()]
+    diag = np.diag(H).tolist()
+    tol2 = tol * tol
+    converged = False
+    it = 0
+    if m <= 24:
+        # Small dual: plain Python floats beat numpy call overhead.
+        Hl = H.tolist()
+        Kl = K.tolist()
+        rng = range(m)
+        for it in range(1, max_iter + 1):
+            dsq = 0.0
+            nsq = 0.0
+            for i in rng:
+                hii = diag[i]
+                if hii <= ZERO_ROW:            # empty row: never divide by zero (E11)
+                    continue
+                hi = Hl[i]
+                s = Kl[i]
+                for j in rng:
+                    s += hi[j] * lam[j]
+                old = lam[i]
+                new = old - s / hii            # eq. (68): uses lambda_j(k+1) for j < i
+                if new < 0.0:
+                    new = 0.0                  # eq. (67)
+                d = new - old
+                dsq += d * d
+                nsq += new * new
+                lam[i] = new
+            if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
+                converged = True
+                break
+            if not math.isfinite(nsq):
+                break
+        lam_a = np.array(lam)
+    else:
+        lam_a = np.array(lam)
+        w = H @ lam_a + K                      # running dual gradient
+        for it in range(1, max_iter + 1):
+            dsq = 0.0
+            nsq = 0.0
+            for i in range(m):
+                hii = diag[i]
+                if hii <= ZERO_ROW:
+                    continue
+                old = lam_a[i]
+                new = old - w[i] / hii
+                if new < 0.0:
+                    new = 0.0
+                d = new - old
+                if d != 0.0:
+                    w += d * H[:, i]
+                    lam_a[i] = new
+                dsq += d * d
+                nsq += new * new
+            if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
+                converged = True
+                break
+            if not math.isfinite(nsq):
+                break
+    if not np.all(np.isfinite(lam_a)):
+        lam_a = np.zeros(m)
+        converged = False
+    u = eta - P @ lam_a
+    viol = _violation(M, gamma, u)
+    active = int(np.count_nonzero(lam_a > 0.0))
+    return QPResult(u, lam_a, it, converged, viol, active, "optimal" if converged else "max-iter")
+
+
+def solve_exact(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray) -> QPResult:
+    """The same QP solved by DAQP (exact active-set solver), no regularisation."""
+    import daqp
+
+    n = E.shape[0]
+    m = M.shape[0]
+    if m == 0:
+        u = -np.linalg.solve(E, F)
+        return QPResult(u, np.zeros(0), 0, True, 0.0, 0, "unconstrained")
+    H = np.ascontiguousarray(E, dtype=float)
+    f = np.ascontiguousarray(F, dtype=float)
+    A = np.ascontiguousarray(M, dtype=float)
+    bu = np.ascontiguousarray(gamma, dtype=float)
+    bl = np.full(m, -1e30)
+    sense = np.zeros(m, dtype=np.int32)
+    x, _fval, flag, info = daqp.solve(H, f, A, bu, bl, sense, eps_prox=0.0,
+                                      primal_tol=1e-12, iter_limit=1000)
+    x = np.asarray(x, float).reshape(n)
+    lam = np.asarray(info.get("lam", np.zeros(m)), float).reshape(-1)[:m] if isinstance(info, dict) else np.zeros(m)
+    ok = flag == 1 or flag == 2
+    if not np.all(np.isfinite(x)):
+        x = np.zeros(n)
+        ok = False
+    viol = _violation(M, gamma, x)
+    status = "optimal" if ok else ("infeasible" if flag == -1 else f"daqp-exitflag-{flag}")
+    return QPResult(x, lam, int(info.get("iterations", 0)) if isinstance(info, dict) else 0,
+                    bool(ok), viol, int(np.count_nonzero(np.abs(lam) > 0)), status)

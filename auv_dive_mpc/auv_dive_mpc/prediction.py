@@ -1,0 +1,107 @@
+"""Condensed output prediction of the linearised model, eq. (48)-(51).
+
+With the incremental input of eq. (49), u(k+i) = u(k-1) + sum_{j<=min(i,Nu-1)} du_j
+(the input is held after the Nu-th move: move blocking beyond Nu), the stacked
+outputs y = [y(k+1); ...; y(k+Np)] (y = [z, theta], so 2 Np rows) are
+
+    y = Psi x^(k) + Gamma u(k-1) + Theta du + Phi_c c                 (eq. 50)
+
+with Psi = [C Abar; ...; C Abar^Np], Gamma_i = sum_{l<i} C Abar^l B, column j of
+Theta = Gamma shifted down by j blocks (eq. 51), and Phi_c c the free response
+to the constant per-step term c (the affine term of the Taylor form, E4, plus
+an optional disturbance feed-forward, eq. 46/E7; zero in the printed form).
+
+The powers C Abar^l are built by doubling (log2 Np batched matrix products)
+rather than a Python loop of Np products.  Pure numpy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Matrices of eq. (50)-(51) for one linearisation point."""
+
+    Psi: np.ndarray     # (2 Np, 4)
+    Gamma: np.ndarray   # (2 Np,)
+    Theta: np.ndarray   # (2 Np, Nu)
+    offset: np.ndarray  # (2 Np,): Phi_c c
+
+    def predict(self, x0: np.ndarray, u_prev: float, du: np.ndarray) -> np.ndarray:
+        """Stacked outputs of eq. (50)."""
+        return self.Psi @ x0 + self.Gamma * u_prev + self.Theta @ du + self.offset
+
+
+def output_powers(Abar: np.ndarray, C: np.ndarray, n: int) -> np.ndarray:
+    """[C, C Abar, ..., C Abar^(n-1)] as an (n, p, 4) array, by doubling."""
+    p, nx = C.shape
+    P = np.empty((n, p, nx))
+    P[0] = C
+    filled = 1
+    Apow = Abar
+    while filled < n:
+        m = min(filled, n - filled)
+        # C Abar^(filled + l) = (C Abar^l) Abar^filled for l < m
+        np.matmul(P[:m], Apow, out=P[filled:filled + m])
+        filled += m
+        if filled < n:                # here m == filled / 2: square the power
+            Apow = Apow @ Apow
+    return P
+
+
+def prediction_matrices(Abar: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int, Nu: int,
+                        c: np.ndarray | None = None, block: int = 1) -> Prediction:
+    """Psi, Gamma, Theta of eq. (51) and the free response to c, for any Np >= Nu block.
+
+    ``block`` = 1 is eq. (51): decision j is the input increment at prediction
+    step j.  ``block`` = b > 1 (rate blocking): decision j is a per-step
+    increment repeated over steps j b .. (j+1) b - 1, i.e. the input ramps over
+    each block and is held after the Nu-th block, so Nu decisions can use the
+    whole rate limit over Nu b steps.  Column j of Theta is then the sum of the
+    eq. (51) columns of its block.
+    """
+    P = output_powers(Abar, C, Np + 1)          # C Abar^l, l = 0..Np
+    p = C.shape[0]
+    Psi = P[1:].reshape(Np * p, -1)
+    Gam = np.cumsum(P[:Np] @ B, axis=0)         # (Np, p): sum_{l<i} C Abar^l B
+    Gamma = Gam.reshape(Np * p)
+    Theta = np.zeros((Np * p, Nu))
+    if block == 1:
+        for j in range(Nu):
+            Theta[p * j:, j] = Gamma[:p * (Np - j)]
+    else:
+        # cumG[m] = sum_{l<m} Gam[l]; a move repeated over steps s0..s1-1 gives
+        # output block i (0-based) the sum of Gam[i-s] = cumG[i-s0+1] - cumG[i-s1+1].
+        cumG = np.zeros((Np + 1, p))
+        np.cumsum(Gam, axis=0, out=cumG[1:])
+        i = np.arange(Np)
+        for j in range(Nu):
+            s0, s1 = j * block, (j + 1) * block
+            hi = np.clip(i - s0 + 1, 0, Np)
+            lo = np.clip(i - s1 + 1, 0, Np)
+            Theta[:, j] = (cumG[hi] - cumG[lo]).reshape(Np * p)
+    if c is None:
+        offset = np.zeros(Np * p)
+    else:
+        offset = np.cumsum(P[:Np] @ c, axis=0).reshape(Np * p)
+    return Prediction(Psi=Psi, Gamma=Gamma, Theta=Theta, offset=offset)
+
+
+def simulate_linear(Abar: np.ndarray, B: np.ndarray, C: np.ndarray, x0: np.ndarray,
+                    u_prev: float, du: np.ndarray, Np: int, c: np.ndarray | None = None,
+                    block: int = 1) -> np.ndarray:
+    """Direct step-by-step simulation of x+ = Abar x + B u + c with the blocked
+    incremental input of eq. (49); the reference for the prediction tests."""
+    x = np.array(x0, float)
+    u = float(u_prev)
+    cc = np.zeros(len(x)) if c is None else c
+    out = []
+    for i in range(Np):
+        if i // block < len(du):
+            u = u + float(du[i // block])
+        x = Abar @ x + B * u + cc
+        out.append(C @ x)
+    return np.concatenate(out)

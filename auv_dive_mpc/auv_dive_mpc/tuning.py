@@ -1,0 +1,150 @@
+"""Controller configuration and the named tunings (SPEC E8, E9, E14).
+
+``TUNINGS["paper"]`` is the printed configuration of section 5.2 exactly:
+Np = 30, Nu = 2, Q = I (2 Np x 2 Np, E14), R = 10, |delta| <= 30 deg,
+5 deg/s (= 0.05 deg per 10 ms step, E9), -90 <= theta <= 90 deg, the printed
+linearisation (eq. 40, E4), no disturbance feed-forward (E7), Hildreth, and the
+prediction step equal to Ts.  It does not close the loop (E8).
+
+``TUNINGS["default"]`` is the tuning found by measurement (see the README
+section of the package and tests/test_mpc_closed_loop.py).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+from auv_dive_msgs_py.errors import BadInput
+
+LINEARISATIONS = ("printed", "affine")
+QP_SOLVERS = ("hildreth", "daqp")
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Everything that defines the MPC-NMOL / NMPC problem (eq. 48-58).
+
+    Np, Nu       prediction and control horizons (input held after Nu moves)
+    move_block   prediction steps per move (1 = eq. 49: one increment per step;
+                 b > 1: each decision is a per-step increment repeated over b
+                 steps, so the input ramps; Nu b <= Np)
+    Tp           prediction step in s (None: the model's Ts). The QP is re-solved
+                 every Ts; the first move, an increment per Tp, is applied as a
+                 ramp: delta(k) = delta(k-1) + du_0 Ts/Tp (so the applied rate
+                 is du_0/Tp <= rate_max).
+    q_depth, q_pitch   per-step output weights (Q = diag, E14)
+    r            input-increment weight (R = r I_Nu)
+    terminal_weight    factor on Q at the last prediction step (1 = none)
+    delta_max_rad, rate_max_rad_s   |delta| and |d delta/dt| limits
+    theta_min_rad, theta_max_rad    pitch bounds; z_min, z_max optional depth bounds
+    linearisation  "printed" (eq. 40) or "affine" (Taylor, E4)
+    disturbance_ff feed forward the one-step model error of eq. (46) (E7)
+    qp_solver    "hildreth" (eq. 64-69) or "daqp" (exact active set)
+    hildreth_max_iter, hildreth_tol   iteration cap and relative stopping tolerance
+    """
+
+    Np: int = 30
+    Nu: int = 2
+    move_block: int = 1
+    Tp: float | None = None
+    q_depth: float = 1.0
+    q_pitch: float = 1.0
+    r: float = 10.0
+    terminal_weight: float = 1.0
+    delta_max_rad: float = math.radians(30.0)
+    rate_max_rad_s: float = math.radians(5.0)
+    theta_min_rad: float = -math.radians(90.0)
+    theta_max_rad: float = math.radians(90.0)
+    z_min: float | None = None
+    z_max: float | None = None
+    linearisation: str = "printed"
+    disturbance_ff: bool = False
+    qp_solver: str = "hildreth"
+    hildreth_max_iter: int = 500
+    hildreth_tol: float = 1e-10
+
+    def __post_init__(self):
+        for name in ("Np", "Nu", "move_block", "hildreth_max_iter"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                if isinstance(v, float) and v.is_integer():
+                    object.__setattr__(self, name, int(v))
+                else:
+                    raise BadInput(f"{name} must be an integer, got {v!r}")
+            if getattr(self, name) < 1:
+                raise BadInput(f"{name} must be >= 1, got {v!r}")
+        if self.Np < self.Nu:
+            raise BadInput(f"Np ({self.Np}) must be >= Nu ({self.Nu})")
+        if self.Np < self.Nu * self.move_block:
+            raise BadInput(f"Np ({self.Np}) must be >= Nu * move_block ({self.Nu} * {self.move_block})")
+        for name in ("q_depth", "q_pitch", "r", "terminal_weight", "delta_max_rad",
+                     "rate_max_rad_s", "hildreth_tol"):
+            v = _num(name, getattr(self, name))
+            if v <= 0:
+                raise BadInput(f"{name} must be > 0, got {v!r}")
+            object.__setattr__(self, name, v)
+        if self.Tp is not None:
+            v = _num("Tp", self.Tp)
+            if v <= 0:
+                raise BadInput(f"Tp must be > 0, got {v!r}")
+            object.__setattr__(self, "Tp", v)
+        tmin = _num("theta_min_rad", self.theta_min_rad)
+        tmax = _num("theta_max_rad", self.theta_max_rad)
+        if tmin > tmax:
+            raise BadInput(f"theta_min_rad ({tmin}) > theta_max_rad ({tmax})")
+        object.__setattr__(self, "theta_min_rad", tmin)
+        object.__setattr__(self, "theta_max_rad", tmax)
+        for name in ("z_min", "z_max"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, _num(name, v))
+        if self.z_min is not None and self.z_max is not None and self.z_min > self.z_max:
+            raise BadInput(f"z_min ({self.z_min}) > z_max ({self.z_max})")
+        if self.linearisation not in LINEARISATIONS:
+            raise BadInput(f"linearisation must be one of {', '.join(LINEARISATIONS)}, got {self.linearisation!r}")
+        if self.qp_solver not in QP_SOLVERS:
+            raise BadInput(f"qp_solver must be one of {', '.join(QP_SOLVERS)}, got {self.qp_solver!r}")
+        if not isinstance(self.disturbance_ff, bool):
+            raise BadInput(f"disturbance_ff must be true or false, got {self.disturbance_ff!r}")
+
+    def with_overrides(self, **overrides) -> "MpcConfig":
+        """A copy with some fields replaced (validated again); unknown names -> BadInput."""
+        names = {f.name for f in fields(self)}
+        for k in overrides:
+            if k not in names:
+                raise BadInput(f"unknown MPC option {k!r}")
+        return replace(self, **overrides)
+
+    def prediction_step(self, Ts: float) -> float:
+        return Ts if self.Tp is None else self.Tp
+
+
+def _num(name: str, v) -> float:
+    if isinstance(v, bool):
+        raise BadInput(f"{name} must be a number, got {v!r}")
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise BadInput(f"{name} must be a number, got {v!r}") from None
+    if not math.isfinite(f):
+        raise BadInput(f"{name} must be finite, got {v!r}")
+    return f
+
+
+#: The printed configuration of section 5.2 (eq. 75), exactly.
+PAPER = MpcConfig()
+
+#: Placeholder until the measured default replaces it (see module docstring).
+DEFAULT = MpcConfig(Np=30, Nu=2, Tp=0.1, q_depth=0.1, q_pitch=1.0, r=10.0,
+                    linearisation="affine")
+
+TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT}
+
+
+def resolve_tuning(tuning) -> MpcConfig:
+    """A tuning name or an MpcConfig -> MpcConfig (BadInput for unknown names)."""
+    if isinstance(tuning, MpcConfig):
+        return tuning
+    if isinstance(tuning, str) and tuning in TUNINGS:
+        return TUNINGS[tuning]
+    raise BadInput(f"unknown tuning {tuning!r} (choose from {', '.join(TUNINGS)} or pass an MpcConfig)")

@@ -1,0 +1,213 @@
+"""The ROS 2 topic contract of the AUV diving SIL (SPEC s4).
+
+Pure data plus lazy helpers: importable without rclpy.  Topic names, their
+standard message types, who publishes them, their QoS, the frame ids, and the
+integer-nanosecond time base every node shares.
+
+Time: the sample instant t_k = k Ts is carried as the integer ``k * Ts_ns``
+(``Ts_ns`` an integer number of nanoseconds), never as ``k * Ts`` in floating
+point, so a stamp copied from a message and one computed from k compare equal.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Dict, Tuple, Union
+
+from .errors import BadInput
+
+# --- frames (REP-103/105 variants for marine vehicles, REP-156 draft) -------
+WORLD_FRAME = 'odom_ned'       # world, NED: depth is +z
+BODY_FRAME = 'base_link_frd'   # body, forward-right-down: heave w is +z, pitch rate q about +y
+
+# --- topics ------------------------------------------------------------------
+CLOCK = '/clock'
+MEASUREMENT = '/auv/measurement'
+STATE_ESTIMATE = '/auv/state_estimate'
+ELEVATOR_CMD = '/auv/elevator_cmd'
+GROUND_TRUTH = '/auv/ground_truth'
+WAVE_WRENCH = '/auv/wave_wrench'
+REFERENCE = '/auv/reference'
+MPC_DIAGNOSTICS = '/auv/mpc/diagnostics'
+OBSERVER_DIAGNOSTICS = '/auv/observer/diagnostics'
+SIM_DIAGNOSTICS = '/auv/sim/diagnostics'
+
+ELEVATOR_JOINT = 'elevator'
+HARDWARE_ID = 'auv_dive'
+
+# --- QoS ----------------------------------------------------------------------
+RELIABLE = 'reliable'
+BEST_EFFORT = 'best_effort'
+VOLATILE = 'volatile'
+TRANSIENT_LOCAL = 'transient_local'
+KEEP_LAST = 'keep_last'
+KEEP_ALL = 'keep_all'
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as plain data (the strings are rmw's policy names, as
+    rosbag2 Jazzy writes them in offered_qos_profiles).
+
+    deadline, lifespan and liveliness are left at their defaults (unspecified,
+    i.e. infinite / automatic): the lockstep protocol needs none of them.
+    """
+    reliability: str = RELIABLE
+    durability: str = VOLATILE
+    history: str = KEEP_LAST
+    depth: int = 10
+
+
+#: Lockstep topics: reliable, keep_last 10 (SPEC s4: depth >= 10), volatile.
+LOCKSTEP_QOS = QosSpec(RELIABLE, VOLATILE, KEEP_LAST, 10)
+#: The setpoint is latched: a subscriber that starts late still gets the last one.
+LATCHED_QOS = QosSpec(RELIABLE, TRANSIENT_LOCAL, KEEP_LAST, 1)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One row of the SPEC s4 table."""
+    name: str
+    type: str            # ROS type string, 'pkg/msg/Type'
+    publisher: str       # node that publishes it
+    subscribers: Tuple[str, ...]
+    qos: QosSpec
+    content: str
+
+
+TOPICS: Dict[str, TopicSpec] = {t.name: t for t in (
+    TopicSpec(CLOCK, 'rosgraph_msgs/msg/Clock', 'sim', ('observer', 'mpc', 'recorder'),
+              LOCKSTEP_QOS, 'sim time, lockstep mode'),
+    TopicSpec(MEASUREMENT, 'geometry_msgs/msg/PoseWithCovarianceStamped', 'sim',
+              ('observer', 'recorder'), LOCKSTEP_QOS,
+              'position.z = depth, orientation = pitch quaternion, covariance = sensor noise'),
+    TopicSpec(STATE_ESTIMATE, 'nav_msgs/msg/Odometry', 'observer', ('mpc', 'recorder'),
+              LOCKSTEP_QOS, 'pose: depth, pitch; twist (body): linear.z = w, angular.y = q'),
+    TopicSpec(ELEVATOR_CMD, 'sensor_msgs/msg/JointState', 'mpc', ('sim', 'recorder'),
+              LOCKSTEP_QOS, "name ['elevator'], position [rad], stamp = the estimate it answers"),
+    TopicSpec(GROUND_TRUTH, 'nav_msgs/msg/Odometry', 'sim', ('recorder',),
+              LOCKSTEP_QOS, 'true state'),
+    TopicSpec(WAVE_WRENCH, 'geometry_msgs/msg/WrenchStamped', 'sim', ('recorder',),
+              LOCKSTEP_QOS, 'force.z = Z_wave, torque.y = M_wave'),
+    TopicSpec(REFERENCE, 'geometry_msgs/msg/PoseStamped', 'user', ('mpc', 'recorder'),
+              LATCHED_QOS, 'depth and pitch setpoint, changeable at run time'),
+    TopicSpec(MPC_DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', 'mpc', ('recorder',),
+              LOCKSTEP_QOS, 'solve time, QP iterations, active constraints, faults'),
+    TopicSpec(OBSERVER_DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', 'observer',
+              ('recorder',), LOCKSTEP_QOS, 'observer status and faults'),
+    TopicSpec(SIM_DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', 'sim', ('recorder',),
+              LOCKSTEP_QOS, 'plant status, lockstep waits, faults'),
+)}
+
+
+def topic_spec(topic: str) -> TopicSpec:
+    """The TOPICS row of ``topic``; BadInput for a topic outside the contract."""
+    try:
+        return TOPICS[topic]
+    except KeyError:
+        raise BadInput(f'unknown topic {topic!r} (not in the SPEC s4 contract)') from None
+
+
+def topic_type(topic: str) -> str:
+    return topic_spec(topic).type
+
+
+def qos_spec(topic: str) -> QosSpec:
+    return topic_spec(topic).qos
+
+
+def qos_profile(topic_or_spec: Union[str, QosSpec]):
+    """An ``rclpy.qos.QoSProfile`` for a contract topic (or a QosSpec).
+
+    rclpy is imported here, not at module import, so the contract stays
+    usable where rclpy is absent.
+    """
+    spec = topic_or_spec if isinstance(topic_or_spec, QosSpec) else qos_spec(topic_or_spec)
+    from .ros_env import ensure_ros_env
+    ensure_ros_env()
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
+                           ReliabilityPolicy)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST if spec.history == KEEP_LAST else HistoryPolicy.KEEP_ALL,
+        depth=spec.depth,
+        reliability=(ReliabilityPolicy.RELIABLE if spec.reliability == RELIABLE
+                     else ReliabilityPolicy.BEST_EFFORT),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == TRANSIENT_LOCAL
+                    else DurabilityPolicy.VOLATILE),
+    )
+
+
+def split_type(type_str: str) -> Tuple[str, str, str]:
+    """'pkg/msg/Type' or 'pkg/Type' -> ('pkg', 'msg', 'Type')."""
+    parts = type_str.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts) or parts[1] not in ('msg', 'srv', 'action'):
+        raise BadInput(f'message type {type_str!r} is not of the form pkg/msg/Type')
+    return parts[0], parts[1], parts[2]
+
+
+def type_class(type_str: str):
+    """The Python message class of a ROS type string, imported lazily."""
+    pkg, kind, name = split_type(type_str)
+    from .ros_env import ensure_ros_env
+    ensure_ros_env()
+    try:
+        mod = importlib.import_module(f'{pkg}.{kind}')
+        return getattr(mod, name)
+    except (ImportError, AttributeError):
+        raise BadInput(f'message type {type_str!r} is not installed') from None
+
+
+# --- time -------------------------------------------------------------------
+NS_PER_S = 1_000_000_000
+
+
+def ts_to_ns(Ts: float) -> int:
+    """Sample period in integer nanoseconds; BadInput unless Ts is a positive
+    whole number of nanoseconds (to 1e-3 ns, so 0.01 -> 10_000_000 exactly)."""
+    try:
+        Ts = float(Ts)
+    except (TypeError, ValueError):
+        raise BadInput(f'sample period {Ts!r} is not a number') from None
+    if not (0 < Ts < 1e9):  # also rejects nan and inf
+        raise BadInput(f'sample period {Ts!r} s is not a positive finite number')
+    ns = round(Ts * NS_PER_S)
+    if ns <= 0 or abs(Ts * NS_PER_S - ns) > 1e-3:
+        raise BadInput(f'sample period {Ts!r} s is not a positive whole number of nanoseconds')
+    return int(ns)
+
+
+def sample_ns(k: int, Ts_ns: int) -> int:
+    """t_k = k Ts in integer nanoseconds (exact)."""
+    return int(k) * int(Ts_ns)
+
+
+def sample_index(t_ns: int, Ts_ns: int) -> int:
+    """k such that t_ns = k Ts_ns; BadInput if t_ns is not on the sample grid."""
+    k, r = divmod(int(t_ns), int(Ts_ns))
+    if r:
+        raise BadInput(f'stamp {t_ns} ns is not a multiple of Ts = {Ts_ns} ns')
+    return k
+
+
+def ns_from_seconds(t: float) -> int:
+    """Seconds (float) -> integer nanoseconds, rounded to nearest."""
+    return int(round(float(t) * NS_PER_S))
+
+
+def seconds_from_ns(t_ns: int) -> float:
+    return int(t_ns) / NS_PER_S
+
+
+def stamp_from_ns(t_ns: int) -> Tuple[int, int]:
+    """Integer ns -> (sec, nanosec) with 0 <= nanosec < 1e9 (builtin_interfaces/Time)."""
+    sec, nsec = divmod(int(t_ns), NS_PER_S)
+    if not (-2**31 <= sec < 2**31):
+        raise BadInput(f'time {t_ns} ns does not fit builtin_interfaces/Time (int32 sec)')
+    return sec, nsec
+
+
+def ns_from_stamp(stamp) -> int:
+    """Anything with ``sec`` and ``nanosec`` (builtin_interfaces/Time) -> integer ns."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)

@@ -1,0 +1,378 @@
+"""Message <-> numpy conversion for the SPEC s4 topics.
+
+Every builder takes the stamp as integer nanoseconds (t_k = k Ts_ns, see
+``contract``) and every parser returns it the same way.  Floats are copied
+into the messages unchanged, so CDR serialisation round-trips them bit for
+bit.  The one value that is *not* stored as itself is pitch: it travels as a
+unit quaternion, and theta -> quaternion -> theta can miss theta by one ulp.
+:func:`quaternion_to_pitch` therefore returns the double nearest
+``2 atan2(qy, qw)`` whose quaternion is bitwise the one received, which makes
+``parse(build(theta))`` idempotent and exact for about 95 % of doubles (never
+more than 1 ulp off).  :func:`pitch_as_transported` is that same map in pure
+numpy: an in-process run that applies it where a graph run sends a
+quaternion sees bitwise the same pitch.
+
+State x = [w, q, z, theta] (paper eq. 1-4), output y = [z, theta] (C of eq. 70).
+
+Covariance layout (ROS 6x6 row-major, order x, y, z, rot_x, rot_y, rot_z):
+depth/heave sit at index 2, pitch/pitch-rate at index 4.  Degrees of freedom
+the vehicle does not estimate (x, y, roll, yaw and their rates) get
+``UNOBSERVED_VARIANCE`` on the diagonal when a covariance is given, the
+robot_localization convention for "ignore this": zero would claim they are
+known exactly.  A message built without covariance (ground truth) is all zero.
+Odometry keeps pose and twist covariances apart, so the cross-covariance of
+(z, theta) with (w, q) is not transported (zero after parsing).
+"""
+from __future__ import annotations
+
+import ast
+import math
+from typing import Any, Dict, Mapping, Optional, Tuple
+
+import numpy as np
+
+from .contract import (BODY_FRAME, ELEVATOR_JOINT, HARDWARE_ID, WORLD_FRAME,
+                       ns_from_stamp, stamp_from_ns)
+from .errors import BadInput
+from .ros_env import ensure_ros_env
+
+ensure_ros_env()
+
+from builtin_interfaces.msg import Time  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from geometry_msgs.msg import (PoseStamped, PoseWithCovarianceStamped,  # noqa: E402
+                               WrenchStamped)
+from nav_msgs.msg import Odometry  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+#: Variance (m^2 or rad^2) put on the diagonal for degrees of freedom nobody estimates.
+UNOBSERVED_VARIANCE = 1.0e6
+#: Index of heave/depth and of pitch in the ROS 6x6 (x, y, z, rx, ry, rz) layout.
+IZ, ITHETA = 2, 4
+
+# DiagnosticStatus levels (the message's byte constants, as ints)
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+
+# --- time -------------------------------------------------------------------
+def stamp_msg(t_ns: int) -> Time:
+    sec, nsec = stamp_from_ns(t_ns)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def header_ns(msg) -> int:
+    """Stamp of a message with a std_msgs/Header, integer ns."""
+    return ns_from_stamp(msg.header.stamp)
+
+
+def _set_header(msg, t_ns: int, frame_id: str):
+    msg.header.stamp = stamp_msg(t_ns)
+    msg.header.frame_id = frame_id
+    return msg
+
+
+# --- pitch <-> quaternion ------------------------------------------------------
+def pitch_to_quaternion(theta: float) -> Tuple[float, float, float, float]:
+    """Rotation by theta about body y: (x, y, z, w) = (0, sin(theta/2), 0, cos(theta/2))."""
+    h = 0.5 * float(theta)
+    return 0.0, math.sin(h), 0.0, math.cos(h)
+
+
+def quaternion_to_pitch(x: float, y: float, z: float, w: float) -> float:
+    """Pitch (rad) of a quaternion; scale-invariant, so non-normalised input is fine.
+
+    A pure pitch quaternion (x = z = 0) gives 2 atan2(y, w) in [-pi, pi]
+    (q and -q are the same rotation, so w < 0 is flipped first).  If that
+    double's own quaternion is not bitwise the input, the neighbours within
+    4 ulp are tried and the nearest whose quaternion is bitwise equal is
+    returned, so a quaternion built by :func:`pitch_to_quaternion` decodes to a
+    value that re-encodes to itself.  A general quaternion gives the ZYX
+    (yaw-pitch-roll) Euler pitch atan2(2(wy - xz), sqrt(R00^2 + R10^2)) in
+    [-pi/2, pi/2].
+    """
+    x, y, z, w = float(x), float(y), float(z), float(w)
+    if not all(map(math.isfinite, (x, y, z, w))) or (x == y == z == w == 0.0):
+        raise BadInput(f'orientation quaternion ({x}, {y}, {z}, {w}) is not a rotation')
+    if x != 0.0 or z != 0.0:
+        s = 2.0 * (w * y - x * z)
+        r00 = w * w + x * x - y * y - z * z
+        r10 = 2.0 * (x * y + w * z)
+        return math.atan2(s, math.hypot(r00, r10))
+    if w < 0.0 or (w == 0.0 and y < 0.0):
+        y, w = -y, -w
+    theta = 2.0 * math.atan2(y, w)
+    target = (0.0, y, 0.0, w)
+    if pitch_to_quaternion(theta) == target:
+        return theta
+    lo = hi = theta
+    for _ in range(4):
+        lo = math.nextafter(lo, -math.inf)
+        hi = math.nextafter(hi, math.inf)
+        for c in (lo, hi):
+            if pitch_to_quaternion(c) == target:
+                return c
+    return theta  # a quaternion not built by pitch_to_quaternion
+
+
+def pitch_as_transported(theta):
+    """theta after pitch_to_quaternion -> quaternion_to_pitch (scalar or array).
+
+    Use it in an in-process run wherever a graph run sends pitch as a
+    quaternion, so both runs see the same double.
+    """
+    if np.ndim(theta) == 0:
+        return quaternion_to_pitch(*pitch_to_quaternion(theta))
+    a = np.asarray(theta, dtype=np.float64)
+    return np.array([quaternion_to_pitch(*pitch_to_quaternion(t)) for t in a.ravel()]
+                    ).reshape(a.shape)
+
+
+def _set_orientation(o, theta: float):
+    o.x, o.y, o.z, o.w = pitch_to_quaternion(theta)
+
+
+def _get_pitch(o) -> float:
+    return quaternion_to_pitch(o.x, o.y, o.z, o.w)
+
+
+# --- covariance helpers -------------------------------------------------------
+def _cov6(sub: Optional[np.ndarray], idx: Tuple[int, int]) -> np.ndarray:
+    """6x6 row-major covariance with the 2x2 block ``sub`` at rows/cols ``idx``."""
+    c = np.zeros((6, 6))
+    if sub is None:
+        return c.ravel()
+    sub = np.asarray(sub, dtype=np.float64)
+    if sub.shape != (2, 2) or not np.all(np.isfinite(sub)):
+        raise BadInput(f'covariance block must be a finite 2x2 matrix, got shape {sub.shape}')
+    for i in range(6):
+        c[i, i] = UNOBSERVED_VARIANCE
+    ii = np.array(idx)
+    c[np.ix_(ii, ii)] = sub
+    return c.ravel()
+
+
+def _sub2(cov36, idx: Tuple[int, int]) -> np.ndarray:
+    c = np.asarray(cov36, dtype=np.float64).reshape(6, 6)
+    ii = np.array(idx)
+    return c[np.ix_(ii, ii)].copy()
+
+
+def _vec(v, n: int, what: str) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.shape != (n,):
+        raise BadInput(f'{what} must have {n} elements, got {a.size}')
+    return a
+
+
+# --- /auv/measurement ----------------------------------------------------------
+def measurement_msg(t_ns: int, y, cov2x2=None,
+                    frame_id: str = WORLD_FRAME) -> PoseWithCovarianceStamped:
+    """y = [z, theta] (C x, eq. 70) -> PoseWithCovarianceStamped.
+
+    position.z = depth (NED), orientation = pitch quaternion; covariance =
+    sensor noise R (2x2 in [z, theta]) at [2,2], [2,4], [4,2], [4,4].
+    """
+    z, theta = _vec(y, 2, 'measurement y')
+    m = _set_header(PoseWithCovarianceStamped(), t_ns, frame_id)
+    m.pose.pose.position.z = float(z)
+    _set_orientation(m.pose.pose.orientation, theta)
+    m.pose.covariance = _cov6(cov2x2, (IZ, ITHETA))
+    return m
+
+
+def measurement_to_y(msg) -> Tuple[int, np.ndarray]:
+    """PoseWithCovarianceStamped -> (t_ns, y = [z, theta])."""
+    p = msg.pose.pose
+    return header_ns(msg), np.array([p.position.z, _get_pitch(p.orientation)])
+
+
+def measurement_cov(msg) -> np.ndarray:
+    """The 2x2 [z, theta] block of the measurement covariance."""
+    return _sub2(msg.pose.covariance, (IZ, ITHETA))
+
+
+# --- /auv/state_estimate, /auv/ground_truth ----------------------------------------
+def odometry_msg(t_ns: int, x, cov4x4=None, frame_id: str = WORLD_FRAME,
+                 child_frame_id: str = BODY_FRAME) -> Odometry:
+    """x = [w, q, z, theta] -> Odometry.
+
+    pose.position.z = z, pose orientation = pitch quaternion (world frame);
+    twist (body frame, child_frame_id): linear.z = w, angular.y = q.
+    cov4x4 (order w, q, z, theta): the (z, theta) block goes to the pose
+    covariance, the (w, q) block to the twist covariance.
+    """
+    w, q, z, theta = _vec(x, 4, 'state x')
+    m = _set_header(Odometry(), t_ns, frame_id)
+    m.child_frame_id = child_frame_id
+    m.pose.pose.position.z = float(z)
+    _set_orientation(m.pose.pose.orientation, theta)
+    m.twist.twist.linear.z = float(w)
+    m.twist.twist.angular.y = float(q)
+    if cov4x4 is not None:
+        P = np.asarray(cov4x4, dtype=np.float64)
+        if P.shape != (4, 4):
+            raise BadInput(f'state covariance must be 4x4, got shape {P.shape}')
+        m.pose.covariance = _cov6(P[2:, 2:], (IZ, ITHETA))
+        m.twist.covariance = _cov6(P[:2, :2], (IZ, ITHETA))
+    return m
+
+
+def odometry_to_x(msg) -> Tuple[int, np.ndarray]:
+    """Odometry -> (t_ns, x = [w, q, z, theta])."""
+    p, v = msg.pose.pose, msg.twist.twist
+    return header_ns(msg), np.array([v.linear.z, v.angular.y, p.position.z,
+                                     _get_pitch(p.orientation)])
+
+
+def odometry_cov(msg) -> np.ndarray:
+    """4x4 covariance of [w, q, z, theta] (pose-twist cross terms are zero)."""
+    P = np.zeros((4, 4))
+    P[:2, :2] = _sub2(msg.twist.covariance, (IZ, ITHETA))
+    P[2:, 2:] = _sub2(msg.pose.covariance, (IZ, ITHETA))
+    return P
+
+
+# --- /auv/elevator_cmd ---------------------------------------------------------
+def elevator_msg(t_ns: int, delta: float) -> JointState:
+    """Elevator angle delta (rad) -> JointState(name=['elevator'], position=[delta]).
+
+    The stamp is that of the estimate the command answers (SPEC s4).
+    """
+    m = JointState()
+    m.header.stamp = stamp_msg(t_ns)
+    m.name = [ELEVATOR_JOINT]
+    m.position = [float(delta)]
+    return m
+
+
+def elevator_to_delta(msg) -> Tuple[int, float]:
+    """JointState -> (t_ns, delta); BadInput if there is no 'elevator' position."""
+    names = list(msg.name)
+    if ELEVATOR_JOINT not in names:
+        raise BadInput(f"JointState has no '{ELEVATOR_JOINT}' joint (names: {names})")
+    i = names.index(ELEVATOR_JOINT)
+    if i >= len(msg.position):
+        raise BadInput(f"JointState names '{ELEVATOR_JOINT}' but has only "
+                       f'{len(msg.position)} positions')
+    return header_ns(msg), float(msg.position[i])
+
+
+# --- /auv/wave_wrench ----------------------------------------------------------
+def wave_wrench_msg(t_ns: int, Z: float, M: float,
+                    frame_id: str = BODY_FRAME) -> WrenchStamped:
+    """Wave load w = [Z_wave (N), M_wave (N m)] (eq. 7) -> WrenchStamped (body frame)."""
+    m = _set_header(WrenchStamped(), t_ns, frame_id)
+    m.wrench.force.z = float(Z)
+    m.wrench.torque.y = float(M)
+    return m
+
+
+def wave_wrench_to_w(msg) -> Tuple[int, np.ndarray]:
+    """WrenchStamped -> (t_ns, w = [Z_wave, M_wave])."""
+    return header_ns(msg), np.array([msg.wrench.force.z, msg.wrench.torque.y])
+
+
+# --- /clock --------------------------------------------------------------------------
+def clock_msg(t_ns: int) -> Clock:
+    return Clock(clock=stamp_msg(t_ns))
+
+
+def clock_to_ns(msg) -> int:
+    return ns_from_stamp(msg.clock)
+
+
+# --- /auv/reference --------------------------------------------------------------
+def reference_msg(t_ns: int, z_ref: float, theta_ref: float = 0.0,
+                  frame_id: str = WORLD_FRAME) -> PoseStamped:
+    """Setpoint (depth z_ref m, pitch theta_ref rad) -> PoseStamped (world frame)."""
+    m = _set_header(PoseStamped(), t_ns, frame_id)
+    m.pose.position.z = float(z_ref)
+    _set_orientation(m.pose.orientation, theta_ref)
+    return m
+
+
+def reference_to_r(msg) -> Tuple[int, np.ndarray]:
+    """PoseStamped -> (t_ns, r = [z_ref, theta_ref])."""
+    return header_ns(msg), np.array([msg.pose.position.z, _get_pitch(msg.pose.orientation)])
+
+
+# --- diagnostics -----------------------------------------------------------------
+def _value_str(v: Any) -> str:
+    """Stringify so that :func:`_parse_value` gives the value back exactly.
+
+    Floats (numpy ones included) use repr of the Python float: the shortest
+    string that round-trips the double.
+    """
+    if isinstance(v, str):
+        return v
+    if isinstance(v, (bool, np.bool_)):
+        return repr(bool(v))
+    if isinstance(v, (int, np.integer)):
+        return repr(int(v))
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    if v is None:
+        return 'None'
+    if isinstance(v, np.ndarray) or isinstance(v, (list, tuple)):
+        return '[' + ', '.join(_value_str(e) for e in (v.tolist() if isinstance(v, np.ndarray)
+                                                         else v)) + ']'
+    return str(v)
+
+
+_SPECIAL = {'nan': math.nan, 'inf': math.inf, '-inf': -math.inf}
+
+
+def _parse_value(s: str) -> Any:
+    """Inverse of _value_str: int, float (nan/inf too), bool, None, list, else the string."""
+    if s in _SPECIAL:
+        return _SPECIAL[s]
+    try:
+        v = ast.literal_eval(s)
+    except (ValueError, SyntaxError, MemoryError, RecursionError, TypeError):
+        return s
+    if isinstance(v, (int, float, bool)) or v is None:
+        return v
+    if isinstance(v, list):
+        return [_parse_value(e) if isinstance(e, str) else e for e in v]
+    return s
+
+
+def diagnostics_msg(t_ns: int, name: str, level: int = OK, message: str = '',
+                    values: Optional[Mapping[str, Any]] = None,
+                    hardware_id: str = HARDWARE_ID) -> DiagnosticArray:
+    """One DiagnosticStatus in a DiagnosticArray; values stringified to round-trip."""
+    if int(level) not in (OK, WARN, ERROR, STALE):
+        raise BadInput(f'diagnostic level {level!r} is not one of 0 OK, 1 WARN, 2 ERROR, 3 STALE')
+    st = DiagnosticStatus()
+    st.level = bytes([int(level)])
+    st.name = str(name)
+    st.message = str(message)
+    st.hardware_id = hardware_id
+    st.values = [KeyValue(key=str(k), value=_value_str(v)) for k, v in (values or {}).items()]
+    m = DiagnosticArray()
+    m.header.stamp = stamp_msg(t_ns)
+    m.status = [st]
+    return m
+
+
+def _level_int(level) -> int:
+    if isinstance(level, (bytes, bytearray)):
+        return level[0] if level else 0
+    return int(level)
+
+
+def diagnostics_to_dict(msg, index: int = 0) -> Dict[str, Any]:
+    """DiagnosticArray -> {'t_ns', 'name', 'level', 'message', 'hardware_id', 'values'}
+    for status ``index`` (the builder writes exactly one)."""
+    if not (0 <= index < len(msg.status)):
+        raise BadInput(f'DiagnosticArray has {len(msg.status)} statuses, no index {index}')
+    st = msg.status[index]
+    return {
+        't_ns': header_ns(msg),
+        'name': st.name,
+        'level': _level_int(st.level),
+        'message': st.message,
+        'hardware_id': st.hardware_id,
+        'values': {kv.key: _parse_value(kv.value) for kv in st.values},
+    }

@@ -1,0 +1,137 @@
+"""recorder: every SPEC s4 topic into a rosbag2 MCAP bag (SPEC s5), without deserialising.
+
+Raw (``raw=True``) subscriptions with each topic's contract QoS hand over the
+CDR bytes, written by ``BagWriter``.  log_time = receive time on this node's
+clock: under ``use_sim_time`` that is the latest /clock this node received
+(so /clock(t_k) is logged at t_k), else the system clock.  publish_time =
+the DDS source timestamp rclpy reports in the MessageInfo (send time), else
+the receive time.
+
+A message byte-identical to the previous one on the same topic is a lockstep
+retransmission (see sim_node) and is not written twice.
+
+Stopping, whichever comes first:
+* SIGINT / SIGTERM: the bag is closed (metadata.yaml, MCAP summary) and the
+  node exits 0;
+* ``stop_on_complete`` (default true): after the sim's 'complete' status,
+  once every topic named 'expect:<topic>' in it has at least that many
+  messages, or ``complete_grace_s`` wall seconds later (missing counts are
+  then reported on stderr).
+The scenario parameters are stored in the bag (metadata record
+``auv_dive_scenario``) so ``auv-dive report`` knows what ran.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import replace
+
+from auv_dive_msgs_py import node_common as nc
+from auv_dive_msgs_py.ros_env import ensure_ros_env
+
+ensure_ros_env()
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+
+from auv_dive_msgs_py import contract as C  # noqa: E402
+from auv_dive_msgs_py import convert as cv  # noqa: E402
+
+NODE_PARAMS = {'bag': '', 'stop_on_complete': True, 'complete_grace_s': 10.0}
+SCENARIO_RECORD = 'auv_dive_scenario'  # = bagio.SCENARIO_RECORD
+#: Reader queue depth per topic (50 s of a 100 Hz topic).
+RECORDER_DEPTH = 5000
+
+
+class RecorderNode(Node):
+    def __init__(self, argv=None):
+        super().__init__('recorder', automatically_declare_parameters_from_overrides=False)
+        p = nc.declare_params(self, NODE_PARAMS)
+        self.sc = nc.scenario_from_params(p)
+        nc.check_mode(p['mode'])
+        if not str(p['bag']):
+            raise nc.BadInput('bag: give the bag directory (-p bag:=DIR)')
+        self.stop_on_complete = nc.as_bool('stop_on_complete', p['stop_on_complete'])
+        self.grace_s = nc.as_float('complete_grace_s', p['complete_grace_s'], positive=True)
+        self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        from auv_dive_msgs_py.bag import BagWriter
+        self.writer = BagWriter(str(p['bag']))
+        meta = {'scenario': json.dumps(self.sc.to_dict())}
+        if hasattr(self.writer, 'add_metadata'):
+            self.writer.add_metadata(SCENARIO_RECORD, meta)
+        self.last = {}
+        self.counts = {t: 0 for t in C.TOPICS}
+        self.sim_ns = 0
+        self.expect = None
+        self.complete_at = None
+        for name, spec in C.TOPICS.items():
+            self.writer.add_topic(name, spec.type, spec.qos)
+            # The contract QoS with a deep reader queue: DDS acknowledges a sample
+            # once it is in the reader history, so while Python writes a chunk
+            # the writers' keep_last 10 histories are never overrun (with depth
+            # 10 here, 3 % of a 200-step lockstep run was lost in a stall).
+            qos = replace(spec.qos, depth=max(spec.qos.depth, RECORDER_DEPTH))
+            self.create_subscription(C.type_class(spec.type), name, self._cb(name),
+                                     C.qos_profile(qos), raw=True)
+
+    def _cb(self, topic):
+        def on_msg(data, info):
+            self._record(topic, data, info)
+        return on_msg
+
+    def _record(self, topic, data, info):
+        if self.writer.closed:
+            return
+        if topic == C.CLOCK and self.sim_time:
+            self.sim_ns = max(self.sim_ns, cv.clock_to_ns(deserialize_message(data, cv.Clock)))
+        if self.last.get(topic) == data:
+            return  # lockstep retransmission
+        self.last[topic] = data
+        recv = self.sim_ns if self.sim_time else self.get_clock().now().nanoseconds
+        src = info.get('source_timestamp') if isinstance(info, dict) else None
+        self.writer.write(topic, data, recv, src if src else recv)
+        self.counts[topic] += 1
+        if topic == C.SIM_DIAGNOSTICS and self.stop_on_complete:
+            d = cv.diagnostics_to_dict(deserialize_message(data, cv.DiagnosticArray))
+            if d['message'] in ('complete', 'stopped'):
+                self.expect = {k[len('expect:'):]: int(v) for k, v in d['values'].items()
+                               if k.startswith('expect:')}
+                self.complete_at = time.monotonic()
+
+    def shortfall(self) -> dict:
+        return {t: (self.counts.get(t, 0), n) for t, n in (self.expect or {}).items()
+                if self.counts.get(t, 0) < n}
+
+    def run(self, stop) -> int:
+        from rclpy.executors import SingleThreadedExecutor
+        self.ex = ex = SingleThreadedExecutor()
+        ex.add_node(self)
+        while not stop:
+            ex.spin_once(timeout_sec=0.05)
+            if self.complete_at is not None:
+                short = self.shortfall()
+                if not short:
+                    break
+                if time.monotonic() - self.complete_at > self.grace_s:
+                    print('recorder: run complete but messages missing: ' + ', '.join(
+                        f'{t} {have}/{want}' for t, (have, want) in short.items()),
+                        file=sys.stderr, flush=True)
+                    break
+        self.close()
+        n = sum(self.counts.values())
+        print(f'recorder: {n} messages in {self.writer.bag_dir}', file=sys.stderr, flush=True)
+        return 0
+
+    def close(self):
+        self.writer.close()
+        if getattr(self, 'ex', None) is not None:
+            self.ex.shutdown(timeout_sec=0)
+
+
+def main(args=None) -> int:
+    return nc.node_main('recorder', lambda argv, stop: RecorderNode(argv), args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,283 @@
+"""Long-crested Pierson-Moskowitz sea and Morison strip loads on the hull.
+
+Paper eq. (6)-(8) with errata E5 and E6 (SPEC s2):
+
+* Spectrum, eq. (6): S(w) = 8.1e-3 g^2 / w^5 exp(-3.11 / (Hs^2 w^4)).
+  Its zeroth moment is m0 = 8.1e-3 g^2 Hs^2 / (4 * 3.11) = 0.0627 Hs^2, so
+  4 sqrt(m0) = 1.0013 Hs.
+* Discretisation: N equal-width bins over [w_lo, w_hi], where w_lo and w_hi
+  are the frequencies below which ``energy_tail`` and ``1 - energy_tail`` of
+  the energy lie (the cumulative energy of eq. (6) is exp(-B / w^4),
+  B = 3.11 / Hs^2, so both edges are closed-form).  With the default tail
+  1e-3 and Hs = 0.88 m the band is 0.873 .. 7.96 rad/s (dw = 0.0261 rad/s
+  for N = 271) and holds 99.8 % of m0.
+  Each component sits at a random offset inside its bin (uniform, from the
+  seed) so the realisation does not repeat with period 2 pi / dw;
+  alpha_i = sqrt(2 S(w_i) dw) and the phases are uniform on [0, 2 pi).
+* Kinematics (linear deep-water theory, E6): k = w^2 / g; with the phase
+  psi_i = w_i t - k_i X + phi_i (X along the wave direction), the elevation is
+  eta = sum alpha_i cos psi_i, and at depth d below the mean surface the
+  vertical (up-positive) particle velocity and acceleration are
+  w_up = -sum alpha_i w_i e^{-k_i d} sin psi_i,
+  a_up = -sum alpha_i w_i^2 e^{-k_i d} cos psi_i,
+  and the horizontal ones (along the wave direction)
+  u = sum alpha_i w_i e^{-k_i d} cos psi_i,  du/dt = -sum alpha_i w_i^2 e^{-k_i d} sin psi_i.
+  The amplitudes use the wave frequency w_i.  The vehicle moves at U with
+  heading beta relative to the wave direction (beta = 0: following sea,
+  beta = 180 deg: head sea), so a strip at body position x is at
+  X = U cos(beta) t + x cos(beta) and its phase is
+  psi_i = w_ei t - k_i x cos(beta) + phi_i with the encounter frequency
+  w_ei = w_i - (w_i^2 U / g) cos(beta): the phase uses w_e (E6).
+* Loads, eq. (7) corrected (E5): the hull is cut into ``n_strips`` strips of
+  equal length (midpoint rule) at x_j in (-L/2, L/2), x forward from the CB.
+  Strip j sits at depth d_j = z - x_j sin(theta) (nose up = nose shallower).
+  The load per unit length along body z (down positive) is the Morison load
+  f_j = rho Cm (pi D^2/4) a_n + 1/2 rho Cd D (v_rel |v_rel| + v_s |v_s|),
+  v_rel = v_n - v_s, v_s = w - x_j q (the strip's own body-z velocity),
+  where v_n, a_n are the wave particle velocity and acceleration projected on
+  the body z axis (down positive):  v_n = -w_up cos(theta) + u cos(beta) sin(theta)
+  (the cross-flow component; at theta = 0 it is the vertical velocity with the
+  sign flipped from up-positive to down-positive).  The vehicle's own
+  acceleration term of Morison's equation, -rho (Cm - 1) A w_dot, is not here:
+  it is the added mass Z_wdot already in M1.  The ``+ v_s|v_s|`` term removes
+  the calm-water cross-flow drag -1/2 rho Cd D v_s|v_s|, which the plant already
+  has as Z_w|w| (and M_q|q|): without it the hull drag would be counted twice
+  and a calm sea would not give zero wave loads (``subtract_calm_drag``).
+  Z_wave = sum_j f_j dx (N, body z down), M_wave = -sum_j x_j f_j dx (N m,
+  about body y, nose up positive: a downward force ahead of the CB pitches the
+  nose down).
+* Strips at or above the mean surface (d_j <= 0, e.g. the initial state z = 0)
+  see the surface kinematics: the attenuation uses max(d_j, 0), so the loads
+  stay bounded when the vehicle breaks the surface.  Lateral (sin beta)
+  components are outside the vertical-plane model and are dropped; the strip's
+  horizontal position uses x_j, not x_j cos(theta) (a phase error of
+  k x (1 - cos theta) cos beta: at theta = 20 deg, beta = 45 deg and the hull
+  ends, 0.005 rad at the spectral peak, 0.18 rad at the top of the band).
+
+At beta = 90 deg (beam sea) every strip has the same phase, so for theta = 0
+and q = 0 the strip loads are symmetric about the CB and M_wave is zero (to
+rounding); the moment then comes only from the pitch-dependent strip depths
+and the x q term of the strip velocity.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_dive_msgs_py.errors import BadInput
+from auv_dive_msgs_py.model import RemusCoefficients
+
+#: Gravity (m/s^2) used by the spectrum and the dispersion relation.
+G = 9.81
+#: Pierson-Moskowitz constants of eq. (6).
+PM_ALPHA = 8.1e-3
+PM_BETA = 3.11
+
+__all__ = ["SeaState", "WaveField", "pm_spectrum", "no_waves", "G"]
+
+
+def _finite(name: str, value, *, lo: float | None = None, lo_open: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise BadInput(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise BadInput(f"{name} must be finite, got {value!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        rel = ">" if lo_open else ">="
+        raise BadInput(f"{name} must be {rel} {lo:g}, got {value!r}")
+    return v
+
+
+def _integer(name: str, value, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise BadInput(f"{name} must be an integer >= {lo}, got {value!r}")
+    if int(value) < lo:
+        raise BadInput(f"{name} must be an integer >= {lo}, got {value!r}")
+    return int(value)
+
+
+def pm_spectrum(w, Hs: float) -> np.ndarray:
+    """Pierson-Moskowitz spectrum S(w) of eq. (6), m^2 s / rad (w in rad/s)."""
+    w = np.asarray(w, float)
+    if Hs <= 0:
+        return np.zeros_like(w)
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        s = PM_ALPHA * G**2 / w**5 * np.exp(-PM_BETA / (Hs**2 * w**4))
+    return np.where(w > 0, s, 0.0)
+
+
+@dataclass(frozen=True)
+class SeaState:
+    """Sea and Morison parameters (paper s5.2 defaults: sea state 3).
+
+    Hs (m), beta_deg (heading relative to the wave direction, 0 = following
+    sea), Cd, Cm (Morison drag and inertia coefficients), N (components),
+    seed (phases and in-bin offsets), rho (kg/m^3), n_strips (hull strips),
+    energy_tail (energy fraction cut off at each end of the band),
+    subtract_calm_drag (see the module docstring).
+    """
+
+    Hs: float = 0.88
+    beta_deg: float = 45.0
+    Cd: float = 0.65
+    Cm: float = 1.95
+    N: int = 271
+    seed: int = 0
+    rho: float = 1025.0
+    n_strips: int = 20
+    energy_tail: float = 1e-3
+    subtract_calm_drag: bool = True
+
+    def __post_init__(self):
+        _finite("Hs", self.Hs, lo=0.0)
+        _finite("beta_deg", self.beta_deg)
+        _finite("Cd", self.Cd, lo=0.0)
+        _finite("Cm", self.Cm, lo=0.0)
+        _integer("N", self.N, 1)
+        _integer("seed", self.seed, 0)
+        _finite("rho", self.rho, lo=0.0, lo_open=True)
+        _integer("n_strips", self.n_strips, 1)
+        tail = _finite("energy_tail", self.energy_tail, lo=0.0, lo_open=True)
+        if tail >= 0.5:
+            raise BadInput(f"energy_tail must be < 0.5, got {self.energy_tail!r}")
+
+    def band(self) -> tuple[float, float]:
+        """(w_lo, w_hi) in rad/s: the energy quantiles ``energy_tail`` and ``1 - energy_tail``."""
+        # any band will do when there is no energy (Hs = 0, or Hs^2 underflows)
+        Hs = self.Hs if self.Hs**2 > 0 else 1.0
+        Bpm = PM_BETA / Hs**2
+        # cumulative energy fraction below w is exp(-Bpm / w^4)
+        w_lo = (Bpm / -math.log(self.energy_tail)) ** 0.25
+        w_hi = (Bpm / -math.log1p(-self.energy_tail)) ** 0.25
+        return w_lo, w_hi
+
+    @property
+    def m0(self) -> float:
+        """Zeroth spectral moment of eq. (6) over all frequencies (m^2)."""
+        return PM_ALPHA * G**2 * self.Hs**2 / (4 * PM_BETA)
+
+
+class WaveField:
+    """One realisation of the sea, seen by a vehicle moving at U (m/s).
+
+    ``loads(t, x)`` gives [Z_wave (N), M_wave (N m)] for the state
+    x = [w, q, z, theta]; ``elevation(t, X)`` the surface elevation (m, up).
+    Everything that does not depend on (t, x) is precomputed.
+    """
+
+    def __init__(self, sea: SeaState | None = None, U: float = 1.51,
+                 hull: RemusCoefficients | None = None):
+        sea = SeaState() if sea is None else sea
+        if not isinstance(sea, SeaState):
+            raise BadInput(f"sea must be a SeaState, got {sea!r}")
+        self.sea = sea
+        self.U = _finite("U", U, lo=0.0)
+        self.hull = hull or RemusCoefficients()
+        D = _finite("hull diameter", self.hull.hull_diameter, lo=0.0, lo_open=True)
+        L = _finite("hull length", self.hull.hull_length, lo=0.0, lo_open=True)
+
+        rng = np.random.default_rng(sea.seed)
+        w_lo, w_hi = sea.band()
+        self.dw = (w_hi - w_lo) / sea.N
+        offsets = rng.uniform(0.0, 1.0, sea.N)
+        self.phases = rng.uniform(0.0, 2 * np.pi, sea.N)
+        self.omega = w_lo + (np.arange(sea.N) + offsets) * self.dw
+        self.alpha = np.sqrt(2.0 * pm_spectrum(self.omega, sea.Hs) * self.dw)
+        self.k = self.omega**2 / G
+        beta = math.radians(sea.beta_deg)
+        self.cos_beta = math.cos(beta)
+        self.omega_e = self.omega - self.k * self.U * self.cos_beta
+
+        # strips (midpoint rule)
+        n = sea.n_strips
+        self.dx = L / n
+        self.x_strips = -L / 2 + (np.arange(n) + 0.5) * self.dx
+        self._A = math.pi * D**2 / 4
+        self._cm = sea.rho * sea.Cm * self._A          # per unit length, times a_n
+        self._cd = 0.5 * sea.rho * sea.Cd * D          # per unit length, times v|v|
+
+        # precomputed per call: e^{i(-k x cos beta)} per component x strip, and
+        # the weights of the velocity (alpha w) and acceleration (alpha w^2) sums
+        self._Ex = np.exp(-1j * np.outer(self.k, self.x_strips * self.cos_beta))
+        self._Wva = np.vstack([self.alpha * self.omega, self.alpha * self.omega**2])
+        self._negk = -self.k[:, None]
+        # no wave energy and no drag to add back: the loads are identically zero
+        self._calm = not np.any(self.alpha > 0) and sea.subtract_calm_drag
+        # integration weights: Z = dx sum f, M = -dx sum x f
+        self._Wzm = np.vstack([np.full(n, self.dx), -self.x_strips * self.dx])
+
+    # ------------------------------------------------------------------
+    @classmethod
+    def calm(cls, U: float = 1.51, hull: RemusCoefficients | None = None) -> "WaveField":
+        """A sea with Hs = 0: zero loads (Case 1)."""
+        return cls(SeaState(Hs=0.0, N=1), U=U, hull=hull)
+
+    @property
+    def band(self) -> tuple[float, float]:
+        return self.sea.band()
+
+    # ------------------------------------------------------------------
+    def elevation(self, t, X: float = 0.0, *, moving: bool = False, chunk: int = 4096) -> np.ndarray:
+        """Surface elevation eta(t) (m, up positive), vectorised over t.
+
+        X is along the wave direction: an earth-fixed point by default; with
+        ``moving=True`` a point X ahead of the vehicle's CB (projected on the
+        wave direction), i.e. the elevation the vehicle encounters.
+        """
+        t = np.atleast_1d(np.asarray(t, float))
+        out = np.empty(t.shape)
+        flat_t, flat_out = t.ravel(), out.reshape(-1)
+        w = self.omega_e if moving else self.omega
+        base = self.phases - self.k * float(X)
+        for s in range(0, flat_t.size, chunk):
+            tt = flat_t[s:s + chunk]
+            flat_out[s:s + chunk] = np.cos(np.outer(tt, w) + base) @ self.alpha
+        return out
+
+    def kinematics(self, t: float, depth) -> tuple[np.ndarray, ...]:
+        """(w_up, a_up, u, u_dot) at the vehicle's position, at each depth (m).
+
+        For checks and plots: the hull strips are all at body x = 0 here.
+        """
+        d = np.maximum(np.atleast_1d(np.asarray(depth, float)), 0.0)
+        psi = self.omega_e * float(t) + self.phases
+        att = np.exp(np.outer(self._negk[:, 0], d))       # (N, len(d))
+        s, c = np.sin(psi)[:, None] * att, np.cos(psi)[:, None] * att
+        aw, aw2 = self._Wva
+        return -(aw @ s), -(aw2 @ c), aw @ c, -(aw2 @ s)
+
+    def loads(self, t: float, x) -> np.ndarray:
+        """[Z_wave (N, body z down), M_wave (N m, nose up)] at time t, state x (eq. 7, E5, E6)."""
+        if self._calm:
+            return np.zeros(2)
+        w, q, z, theta = float(x[0]), float(x[1]), float(x[2]), float(x[3])
+        st, ct = math.sin(theta), math.cos(theta)
+        xs = self.x_strips
+        depth = np.maximum(z - xs * st, 0.0)                      # (S,)
+        # e^{i psi_ij} e^{-k_i d_j}: psi = w_e t + phi - k x cos(beta)
+        rot = np.exp(1j * (self.omega_e * t + self.phases))        # (N,)
+        E = (rot[:, None] * self._Ex) * np.exp(self._negk * depth)  # (N, S)
+        Sc = self._Wva @ E                                         # (2, S): [alpha w; alpha w^2] sums
+        cos_v, sin_v = Sc[0].real, Sc[0].imag                     # sum alpha w e^-kd (cos, sin) psi
+        cos_a, sin_a = Sc[1].real, Sc[1].imag
+        w_up, a_up = -sin_v, -cos_a
+        u, u_dot = cos_v, -sin_a
+        hb = self.cos_beta * st
+        v_n = -w_up * ct + u * hb           # body z (down) components
+        a_n = -a_up * ct + u_dot * hb
+        v_s = w - xs * q
+        v_rel = v_n - v_s
+        drag = v_rel * np.abs(v_rel)
+        if self.sea.subtract_calm_drag:
+            drag = drag + v_s * np.abs(v_s)
+        f = self._cm * a_n + self._cd * drag
+        return self._Wzm @ f
+
+
+def no_waves(U: float = 1.51, hull: RemusCoefficients | None = None) -> WaveField:
+    """Zero wave loads (Case 1)."""
+    return WaveField.calm(U=U, hull=hull)
