@@ -29,11 +29,13 @@ $(WS)/install/.build-stamp: $(STAMP) $(PKG_SOURCES)
 	cd $(WS) && PATH=$(VENV)/bin:$$PATH $(VENV)/bin/colcon --log-base log build --symlink-install --event-handlers console_direct- >/dev/null
 	touch $@
 
+# The main job: a recorded lockstep graph run of the wave case (Case 2).
+# `make demo` refuses to overwrite an existing run: `make demo DEMO_OUT=runs/other`.
 demo: build
-	$(VENV)/bin/auv-dive simulate --case 2 --out $(DEMO_OUT)
+	$(VENV)/bin/auv-dive launch --case 2 --out $(DEMO_OUT)
 
 test: build
-	$(PY) -m pytest tests -q
+	$(VENV)/bin/pytest tests -q
 
 bench: build
 	$(VENV)/bin/auv-dive bench --json

@@ -13,6 +13,7 @@ import numpy as np
 
 from auv_dive_msgs_py import contract as C
 from auv_dive_msgs_py.errors import BadInput
+from auv_dive_msgs_py.node_common import controller_diag_values
 from auv_dive_msgs_py.ros_env import ensure_ros_env
 from auv_dive_msgs_py.scenario import Scenario
 
@@ -78,18 +79,6 @@ class BagSink:
     def __exit__(self, *exc):
         self.close()
         return False
-
-
-def controller_diag_values(res) -> dict:
-    """The per-step controller diagnostics (same keys in process and in the node)."""
-    return {
-        "solve_time_us": float(res.solve_time_us),
-        "qp_iterations": int(res.iterations),
-        "converged": bool(res.converged),
-        "active_constraints": int(res.active_constraints),
-        "max_violation": float(res.max_violation),
-        "fallback": res.fallback or "",
-    }
 
 
 def log_from_bag(bag_dir: str, scenario: Scenario | None = None):

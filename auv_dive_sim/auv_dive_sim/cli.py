@@ -108,6 +108,20 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_launch(args) -> int:
+    sc = _scenario(args)
+    out = _check_out(args.out)
+    from .session import run_graph_session
+
+    metrics = run_graph_session(sc, out, mode=args.mode, figures=not args.no_figures,
+                                timeout_s=args.timeout)
+    if not args.quiet:
+        d = metrics["depth"]
+        print(f"wrote {out} ({args.mode} graph run): settling {d['settling_time_s']} s, "
+              f"final depth error {d['final_error_m']:.4f} m, peak elevator {metrics['elevator']['max_abs_deg']:.2f} deg")
+    return 0
+
+
 def cmd_report(args) -> int:
     from .bagio import log_from_bag
     from .figures import plot_run
@@ -150,6 +164,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-figures", action="store_true")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_simulate)
+
+    la = sub.add_parser("launch", help="the same run as separate ROS 2 node processes, recorded")
+    _add_scenario_args(la)
+    la.add_argument("--mode", default="lockstep", help="lockstep|realtime (default lockstep)")
+    la.add_argument("--timeout", type=float, default=None, help="wall-clock limit for the run, s")
+    la.add_argument("--out", required=True, help="output directory (bag/, metrics.json, figures, logs/)")
+    la.add_argument("--no-figures", action="store_true")
+    la.add_argument("--quiet", action="store_true")
+    la.set_defaults(func=cmd_launch)
 
     r = sub.add_parser("report", help="metrics.json and figures from any bag with the SPEC s4 topics")
     r.add_argument("bag", help="bag directory (rosbag2 layout) or .mcap file")

@@ -56,3 +56,21 @@ def run_inprocess(sc: Scenario, out: str, figures: bool = True, quiet: bool = Tr
 
         plot_run(log, out)
     return metrics
+
+
+def run_graph_session(sc: Scenario, out: str, mode: str = "lockstep", figures: bool = True,
+                      timeout_s: float | None = None) -> dict:
+    """`auv-dive launch`: the node graph as separate processes, then metrics from its bag."""
+    from .bagio import log_from_bag
+    from .launcher import run_graph
+
+    summary = run_graph(sc, out, mode=mode, timeout_s=timeout_s)
+    log = log_from_bag(os.path.join(out, "bag"), scenario=sc)
+    metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(sc))
+    metrics["graph"] = {"mode": mode, "wall_s": summary.get("wall_s"), "topics": summary.get("topics")}
+    write_json_atomic(os.path.join(out, "metrics.json"), metrics)
+    if figures:
+        from .figures import plot_run
+
+        plot_run(log, out)
+    return metrics
