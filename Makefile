@@ -9,7 +9,7 @@ STAMP := $(VENV)/.requirements-stamp
 WS := $(CURDIR)/ros2_ws
 PKGS := auv_dive_msgs_py auv_dive_observer auv_dive_mpc auv_dive_sim
 PKG_SOURCES := $(shell find $(PKGS) -name '*.py' -o -name package.xml -o -name setup.cfg 2>/dev/null)
-DEMO_OUT ?= runs/demo
+DEMO_OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
 
 .PHONY: setup build demo test bench clean
 
@@ -30,7 +30,7 @@ $(WS)/install/.build-stamp: $(STAMP) $(PKG_SOURCES)
 	touch $@
 
 # The main job: a recorded lockstep graph run of the wave case (Case 2).
-# `make demo` refuses to overwrite an existing run: `make demo DEMO_OUT=runs/other`.
+# Each `make demo` writes a new runs/demo-<time>/ (or DEMO_OUT=dir).
 demo: build
 	$(VENV)/bin/auv-dive launch --case 2 --out $(DEMO_OUT)
 

@@ -13,7 +13,12 @@ Additions to the paper (errata E11, E12):
   ||lambda(k+1) - lambda(k)|| <= tol ||lambda(k+1)||; the result says whether it
   converged and reports the largest constraint violation max(M u - gamma, 0)
   (E12: dependent active constraints make Hildreth stall; Remark 8);
-* warm start from given multipliers (the previous sample's).
+* warm start from given multipliers (the previous sample's);
+* optional active-set polish (``polish=True``): whenever the support of
+  lambda has been the same for two sweeps, eq. (62)-(63) are solved on that
+  set (lambda_A = -H_AA^-1 K_A); if lambda_A >= 0 and M u <= gamma the KKT
+  conditions hold and the exact minimiser is returned.  Otherwise Hildreth
+  goes on.  Pure Hildreth (``polish=False``) is the printed method.
 ``solve_exact`` solves the same QP with DAQP (dual active set, exact up to
 round-off) for cross-checks and as ``qp_solver="daqp"``.
 """
@@ -48,12 +53,35 @@ def _violation(M: np.ndarray, gamma: np.ndarray, u: np.ndarray) -> float:
     return v if v > 0.0 else 0.0
 
 
+def _polish(H, K, eta, P, M, gamma, support, feas_tol):
+    """Eq. (62)-(63) on the rows ``support``; the multipliers if they satisfy KKT, else None."""
+    A = np.fromiter(support, dtype=np.intp)
+    HA = H[np.ix_(A, A)]
+    try:
+        lamA = np.linalg.solve(HA, -K[A])
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(lamA)) or np.min(lamA) < 0.0:
+        return None
+    # guard against near-singular H_AA (dependent active rows, E12)
+    if np.linalg.norm(HA @ lamA + K[A]) > 1e-9 * (1.0 + np.linalg.norm(K[A])):
+        return None
+    u = eta - P[:, A] @ lamA
+    if np.max(M @ u - gamma) > feas_tol:
+        return None
+    lam = np.zeros(len(K))
+    lam[A] = lamA
+    return lam
+
+
 def hildreth(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
              lam0: np.ndarray | None = None, max_iter: int = 500, tol: float = 1e-10,
-             feas_tol: float = 1e-12, Einv: np.ndarray | None = None) -> QPResult:
+             feas_tol: float = 1e-12, Einv: np.ndarray | None = None,
+             polish: bool = False, polish_feas_tol: float = 1e-10) -> QPResult:
     """Hildreth's procedure (eq. 64-69) with the checks of E11/E12.
 
-    ``feas_tol`` is the slack allowed in the unconstrained check of step (d).
+    ``feas_tol`` is the slack allowed in the unconstrained check of step (d);
+    ``polish`` enables the active-set polish described in the module docstring.
     """
     if Einv is None:
         Einv = np.linalg.inv(E)
@@ -80,6 +108,9 @@ def hildreth(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
         Hl = H.tolist()
         Kl = K.tolist()
         rng = range(m)
+        last_support = None
+        tried = set()
+        polished = None
         for it in range(1, max_iter + 1):
             dsq = 0.0
             nsq = 0.0
@@ -104,8 +135,20 @@ def hildreth(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
                 break
             if not math.isfinite(nsq):
                 break
-        lam_a = np.array(lam)
+            if polish:
+                support = tuple(i for i in rng if lam[i] > 0.0)
+                if support and support == last_support and support not in tried:
+                    tried.add(support)
+                    polished = _polish(H, K, eta, P, M, gamma, support, polish_feas_tol)
+                    if polished is not None:
+                        converged = True
+                        break
+                last_support = support
+        lam_a = polished if polished is not None else np.array(lam)
     else:
+        last_support = None
+        tried = set()
+        polished = None
         lam_a = np.array(lam)
         w = H @ lam_a + K                      # running dual gradient
         for it in range(1, max_iter + 1):
@@ -130,6 +173,16 @@ def hildreth(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
                 break
             if not math.isfinite(nsq):
                 break
+            if polish:
+                support = tuple(np.flatnonzero(lam_a > 0.0).tolist())
+                if support and support == last_support and support not in tried:
+                    tried.add(support)
+                    polished = _polish(H, K, eta, P, M, gamma, support, polish_feas_tol)
+                    if polished is not None:
+                        lam_a = polished
+                        converged = True
+                        break
+                last_support = support
     if not np.all(np.isfinite(lam_a)):
         lam_a = np.zeros(m)
         converged = False

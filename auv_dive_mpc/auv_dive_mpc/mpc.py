@@ -194,11 +194,10 @@ class MpcNmol(ControllerBase):
             res: QPResult = solve_exact(qp.E, qp.F, qp.M, qp.gamma)
         else:
             res = hildreth(qp.E, qp.F, qp.M, qp.gamma, self.lam_full[cons.index],
-                           cfg.hildreth_max_iter, cfg.hildreth_tol)
+                           cfg.hildreth_max_iter, cfg.hildreth_tol, polish=cfg.hildreth_polish)
             lam = self.lam_full
             lam[:] = 0.0
-            if res.converged:
-                lam[cons.index] = res.lam
+            lam[cons.index] = res.lam      # a non-converged iterate is still a dual-feasible start
         du = res.u
         fallback = None
         if not res.converged or res.max_violation > FEAS_TOL or not np.all(np.isfinite(du)):

@@ -41,6 +41,8 @@ class MpcConfig:
     disturbance_ff feed forward the one-step model error of eq. (46) (E7)
     qp_solver    "hildreth" (eq. 64-69) or "daqp" (exact active set)
     hildreth_max_iter, hildreth_tol   iteration cap and relative stopping tolerance
+    hildreth_polish  solve eq. (62)-(63) on the active set Hildreth has found and
+                 accept it when it satisfies KKT (same minimiser, fewer sweeps)
     """
 
     Np: int = 30
@@ -62,6 +64,7 @@ class MpcConfig:
     qp_solver: str = "hildreth"
     hildreth_max_iter: int = 500
     hildreth_tol: float = 1e-10
+    hildreth_polish: bool = False
 
     def __post_init__(self):
         for name in ("Np", "Nu", "move_block", "hildreth_max_iter"):
@@ -104,8 +107,9 @@ class MpcConfig:
             raise BadInput(f"linearisation must be one of {', '.join(LINEARISATIONS)}, got {self.linearisation!r}")
         if self.qp_solver not in QP_SOLVERS:
             raise BadInput(f"qp_solver must be one of {', '.join(QP_SOLVERS)}, got {self.qp_solver!r}")
-        if not isinstance(self.disturbance_ff, bool):
-            raise BadInput(f"disturbance_ff must be true or false, got {self.disturbance_ff!r}")
+        for name in ("disturbance_ff", "hildreth_polish"):
+            if not isinstance(getattr(self, name), bool):
+                raise BadInput(f"{name} must be true or false, got {getattr(self, name)!r}")
 
     def with_overrides(self, **overrides) -> "MpcConfig":
         """A copy with some fields replaced (validated again); unknown names -> BadInput."""

@@ -21,6 +21,24 @@ sample has arrived:
 
 A measurement whose stamp was already answered (a lockstep retransmission)
 is answered again with the same estimate, without updating the observer.
+
+Run-time faults (each reported as a WARN status on /auv/observer/diagnostics
+naming what happened; the estimate is still published for the sample):
+
+* a measurement the gate rejects (``node_common.MeasurementGate``: NaN/inf,
+  out of range, frozen for ``stale_samples`` samples, or further than the
+  gate from the one-step prediction) is not used: the observer predicts
+  through it (the core's open-loop step with u(k-1));
+* a gap in the stamps (dropped samples) is predicted through sample by
+  sample with the held command; a gap over ``max_gap_s`` re-initialises;
+* started (or restarted after a kill) at t > 0: the observer has no state and
+  initialises from the first measurement it gets (E15: w = q = 0), said so
+  in the status of that sample.
+
+An estimate not corrected by a measurement (a prediction) carries the
+unobserved variance (``convert.UNOBSERVED_VARIANCE``) on the diagonal of its
+covariance; a corrected one carries none (all zero), as before.  The MPC node
+counts such samples and holds its command after ``max_coast_s``.
 """
 from __future__ import annotations
 
@@ -40,7 +58,12 @@ from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
 from auv_dive_msgs_py.model import get_model  # noqa: E402
 
-NODE_PARAMS = {'u_wait_s': 2.0}
+NODE_PARAMS = {'u_wait_s': 2.0, 'depth_min_m': -10.0, 'depth_max_m': 1000.0,
+               'gate_depth_m': 0.5, 'gate_pitch_deg': 10.0, 'stale_samples': 10,
+               'reacquire_s': 0.5, 'max_gap_s': 5.0, 'expect_subscribers': 0}
+NAN2 = np.array([np.nan, np.nan])
+#: Covariance of an estimate that no measurement corrected (a prediction).
+COAST_COV = np.eye(4) * cv.UNOBSERVED_VARIANCE
 
 
 class ObserverNode(Node):
@@ -49,14 +72,34 @@ class ObserverNode(Node):
         p = nc.declare_params(self, NODE_PARAMS)
         self.sc = nc.scenario_from_params(p)
         self.mode = nc.check_mode(p['mode'])
+        # > 0: before answering, wait until the output topic has this many matched
+        # subscribers (the launcher sets it, so a restarted node loses nothing)
+        es = nc.as_float('expect_subscribers', p['expect_subscribers'])
+        if es < 0 or es != int(es):
+            raise nc.BadInput(f"expect_subscribers must be an integer >= 0, got {p['expect_subscribers']!r}")
+        self.expect_subscribers = int(es)
         self.u_wait_s = nc.as_float('u_wait_s', p['u_wait_s'], positive=True)
         self.Ts_ns = self.sc.Ts_ns
+        Ts = self.sc.Ts
+        gate_depth = max(nc.as_float('gate_depth_m', p['gate_depth_m'], positive=True), 6.0 * self.sc.sigma_z)
+        gate_pitch = max(np.deg2rad(nc.as_float('gate_pitch_deg', p['gate_pitch_deg'], positive=True)),
+                         6.0 * np.deg2rad(self.sc.sigma_theta_deg))
+        reacq = nc.as_float('reacquire_s', p['reacquire_s'], positive=True)
+        stale = nc.as_float('stale_samples', p['stale_samples'], positive=True)
+        if stale != int(stale):
+            raise nc.BadInput(f'stale_samples must be an integer >= 1, got {p["stale_samples"]!r}')
+        self.gate = nc.MeasurementGate(
+            depth_min=nc.as_float('depth_min_m', p['depth_min_m']),
+            depth_max=nc.as_float('depth_max_m', p['depth_max_m']),
+            gate_depth=float(gate_depth), gate_pitch=float(gate_pitch), stale_samples=int(stale),
+            reacquire_samples=max(1, int(round(reacq / Ts))))
+        self.max_gap = int(round(nc.as_float('max_gap_s', p['max_gap_s'], positive=True) / Ts))
         self.truth = self.sc.observer == 'truth'
+        self.model = get_model(self.sc.plant, self.sc.Ts)
         if not self.truth:
             from auv_dive_observer import make_observer
             # The same call as auv_dive_sim.runner.build_observer.
-            self.obs = make_observer(self.sc.observer, get_model(self.sc.plant, self.sc.Ts),
-                                     method=self.sc.gain_method)
+            self.obs = make_observer(self.sc.observer, self.model, method=self.sc.gain_method)
         self.pub = self.create_publisher(cv.Odometry, C.STATE_ESTIMATE,
                                          C.qos_profile(C.STATE_ESTIMATE))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.OBSERVER_DIAGNOSTICS,
@@ -67,16 +110,23 @@ class ObserverNode(Node):
         else:
             self.create_subscription(cv.PoseWithCovarianceStamped, C.MEASUREMENT, self._on_y,
                                      C.qos_profile(C.MEASUREMENT))
+        # The sim's 'cmd_timeout' status names the command it held for a sample: that
+        # is u(k-1) for the next one (no waiting for an answer that will not come).
+        self.create_subscription(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, self._on_sim_diag,
+                                 C.qos_profile(C.SIM_DIAGNOSTICS))
         # Subscribed in truth mode too, so the graph looks the same to the sim's ready check.
         self.create_subscription(cv.JointState, C.ELEVATOR_CMD, self._on_u,
                                  C.qos_profile(C.ELEVATOR_CMD))
         self.cmds = {}          # t_ns -> delta, commands not yet consumed
+        self.held_stamps = set()  # samples whose command the sim held (timeout)
         self.u_last = 0.0       # latest command received (0 before any, E14)
         self.u_last_t = None
         self.pending = []       # [(t_ns, y, arrival wall time)], sorted by stamp
         self.answered = {}      # t_ns -> xhat of the last few answered samples
         self.last_t = None      # stamp of the last estimate
         self.count = 0
+        self.coast = 0          # estimates in a row not corrected by a measurement
+        self.first = True       # nothing estimated yet by this process
         self.create_timer(0.05, self._check_wait)  # wall timer: only for the u_wait_s timeout
 
     # --- inputs ---------------------------------------------------------------
@@ -86,6 +136,8 @@ class ObserverNode(Node):
         except nc.BadInput as e:
             self.get_logger().warn(f'ignored elevator command: {e}')
             return
+        if t_ns in self.held_stamps:
+            return   # a late answer: the sim had already held the previous command
         self.cmds[t_ns] = u
         if self.u_last_t is None or t_ns >= self.u_last_t:
             self.u_last, self.u_last_t = u, t_ns
@@ -95,21 +147,54 @@ class ObserverNode(Node):
                 del self.cmds[t]
         self._drain()
 
-    def _on_y(self, msg):
+    def _on_sim_diag(self, msg):
         try:
-            t_ns, y = cv.measurement_to_y(msg)
-        except nc.BadInput as e:
-            self._publish_diag(cv.header_ns(msg), cv.WARN, f'bad measurement: {e}', {})
+            d = cv.diagnostics_to_dict(msg)
+        except nc.BadInput:
+            return
+        v = d['values']
+        held = v.get('held')
+        if v.get('fault') == 'cmd_timeout' and isinstance(held, (int, float)):
+            t_ns = cv.header_ns(msg)
+            self.cmds[t_ns] = float(held)   # what the plant applied over [t_k, t_k+1)
+            self.held_stamps.add(t_ns)
+            if len(self.held_stamps) > 64:
+                self.held_stamps = set(sorted(self.held_stamps)[-32:])
+            self.u_last, self.u_last_t = float(held), t_ns
+            if not self.truth:
+                self._drain()
+
+    def _on_y(self, msg):
+        if getattr(self, '_drain_queue', None) is not None:
+            self._drain_queue.append(msg)
+            return
+        t_ns = cv.header_ns(msg)
+        p = msg.pose.pose
+        try:
+            theta = cv.quaternion_to_pitch(p.orientation.x, p.orientation.y, p.orientation.z,
+                                           p.orientation.w)
+        except nc.BadInput:
+            theta = float('nan')  # a NaN / zero quaternion: the gate rejects the sample
+        y = np.array([p.position.z, theta], float)
+        if self.last_t is not None and t_ns < self.last_t and t_ns not in self.answered:
+            self._publish_diag(t_ns, cv.WARN, f'old measurement t = {t_ns / 1e9:.3f} s after '
+                               f't = {self.last_t / 1e9:.3f} s: ignored', {'fault': 'old_y'})
             return
         if t_ns in self.answered:  # retransmission: answer again, do not update twice
             self._publish(t_ns, self.answered[t_ns], None, resent=True)
+            return
+        if any(e[0] == t_ns for e in self.pending):  # retransmission of a sample still waiting
             return
         self.pending.append((t_ns, y, time.monotonic()))
         self.pending.sort(key=lambda e: e[0])
         self._drain()
 
     def _on_truth(self, msg):
-        t_ns, x = cv.odometry_to_x(msg)
+        try:
+            t_ns, x = cv.odometry_to_x(msg)
+        except nc.BadInput as e:
+            self._publish_diag(cv.header_ns(msg), cv.WARN, f'bad ground truth: {e}', {'fault': 'bad_truth'})
+            return
         self._publish(t_ns, x, None)
 
     # --- estimation ---------------------------------------------------------------
@@ -136,30 +221,84 @@ class ObserverNode(Node):
                 return
             u_prev, fault = r
             self.pending.pop(0)
-            xhat = self.obs.update(y, u_prev)
-            obs_fault = getattr(self.obs, 'last_fault', None)
-            faults = ','.join(f for f in (fault, obs_fault) if f) or None
-            self.cmds.pop(t_ns - self.Ts_ns, None)
-            self.answered[t_ns] = xhat
-            if len(self.answered) > 16:
-                del self.answered[min(self.answered)]
-            self.last_t = t_ns
-            self._publish(t_ns, xhat, faults, u_prev=u_prev)
+            self._estimate(t_ns, y, u_prev, fault)
+
+    def _estimate(self, t_ns, y, u_prev, fault):
+        """One observer update for y(t_ns) (gap, gate and restart handling around the core)."""
+        faults = [fault] if fault else []
+        notes = []
+        started = getattr(self.obs, '_started', not self.first)
+        gap = 0
+        if started and self.last_t is not None:
+            gap = (t_ns - self.last_t) // self.Ts_ns - 1
+        if gap > self.max_gap:
+            faults.append('gap_reset')
+            notes.append(f'{gap} samples missing (> max_gap_s): re-initialised from this measurement (E15)')
+            self.obs.reset()
+            self.gate.reset()
+            started = False
+        elif gap > 0:
+            # Dropped samples: the plant ran on the held command (the answer to last_t).
+            u_gap = self.cmds.get(self.last_t, self.u_last)
+            for _ in range(gap):
+                self.obs.update(NAN2, u_gap)
+            u_prev = u_gap
+            faults.append(f'gap_{gap}')
+            notes.append(f'{gap} sample(s) missing before this one: predicted through with u = {u_gap:.6g} rad')
+            self.coast += gap
+        y_pred = None
+        if started:
+            x = self.obs.xhat
+            if np.all(np.isfinite(x)):
+                y_pred = (self.model.C @ self.model.step(x, u_prev))
+        accept, reason, reinit = self.gate.check(y, y_pred)
+        if reason:
+            faults.append(reason)
+        if not accept:
+            notes.append(f'measurement {reason[:-2].replace("_", "-")} (z = {y[0]:.6g} m, theta = {y[1]:.6g} rad) '
+                         'rejected: predicting through it')
+        if reinit:
+            notes.append('re-acquired after a run of rejections: re-initialised from this measurement (E15)')
+            self.obs.reset()
+        if self.first and t_ns > 0:
+            faults.append('restart')
+            notes.append(f'started at t = {t_ns / 1e9:.3f} s with no state: initialised from the first '
+                         'measurement (E15: w = q = 0)')
+        self.first = False
+        xhat = self.obs.update(y if accept else NAN2, u_prev)
+        obs_fault = getattr(self.obs, 'last_fault', None)
+        if obs_fault and (accept or 'nonfinite_y' not in obs_fault):
+            faults.append(obs_fault)
+        corrected = accept and getattr(self.obs, '_started', True) and not (
+            obs_fault and 'nonfinite_y' in obs_fault)
+        self.coast = 0 if corrected else self.coast + 1
+        self.cmds.pop(t_ns - self.Ts_ns, None)
+        self.answered[t_ns] = (xhat, None if corrected else COAST_COV)
+        if len(self.answered) > 16:
+            del self.answered[min(self.answered)]
+        self.last_t = t_ns
+        msg = '; '.join(notes) if notes else (','.join(faults) if faults else None)
+        self._publish(t_ns, xhat, ','.join(faults) or None, u_prev=u_prev, message=msg,
+                      cov=None if corrected else COAST_COV)
 
     def _check_wait(self):
         if self.pending:
             self._drain(now=time.monotonic())
 
     # --- outputs ------------------------------------------------------------------
-    def _publish(self, t_ns, xhat, fault, u_prev=None, resent=False):
-        self.pub.publish(cv.odometry_msg(t_ns, xhat))
+    def _publish(self, t_ns, xhat, fault, u_prev=None, resent=False, message=None, cov=None):
+        if resent:
+            xhat, cov = xhat if isinstance(xhat, tuple) else (xhat, None)
+        self.pub.publish(cv.odometry_msg(t_ns, xhat, cov))
         if resent:
             return
         self.count += 1
         values = {'k': t_ns // self.Ts_ns, 'kind': self.sc.observer, 'fault': fault or ''}
         if u_prev is not None:
             values['u_prev'] = float(u_prev)
-        self._publish_diag(t_ns, cv.WARN if fault else cv.OK, fault or 'ok', values)
+        if not self.truth:
+            values['coast_samples'] = self.coast
+        self._publish_diag(t_ns, cv.WARN if fault else cv.OK, message or fault or 'ok', values)
 
     def _publish_diag(self, t_ns, level, message, values):
         self.diag.publish(cv.diagnostics_msg(t_ns, 'auv_dive_observer', level=level,
@@ -170,6 +309,19 @@ class ObserverNode(Node):
         from rclpy.executors import SingleThreadedExecutor
         self.ex = ex = SingleThreadedExecutor()
         ex.add_node(self)
+        if self.expect_subscribers > 0:
+            missing = nc.wait_matched([self.pub, self.diag], self.expect_subscribers, 30.0, stop)
+            if missing:
+                print(f'{self.get_name()}: answering although not matched yet: ' + ', '.join(
+                    f'{t} {have}/{want} subscribers' for t, have, want in missing), file=sys.stderr, flush=True)
+            # Joining a running lockstep graph (a restart): the reader queue may hold
+            # samples the sim already gave up on; answer only the newest of them.
+            self._drain_queue, t_end = [], time.monotonic() + 0.2
+            while not stop and time.monotonic() < t_end:
+                ex.spin_once(timeout_sec=0.02)
+            queued, self._drain_queue = self._drain_queue, None
+            if queued:
+                self._on_y(max(queued, key=cv.header_ns))
         while not stop:
             ex.spin_once(timeout_sec=0.1)
         return 0

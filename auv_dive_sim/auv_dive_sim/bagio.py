@@ -81,8 +81,62 @@ class BagSink:
         return False
 
 
+def scenario_from_summary(summary: dict):
+    """(Scenario or None, note) from a bag's ``auv_dive_scenario`` metadata record.
+
+    None means the record is absent or unusable and the note says why; a
+    usable record from a newer version with options this code does not know
+    gives the Scenario of the known ones and a note naming the others.
+    """
+    from dataclasses import fields
+
+    meta = (summary.get("metadata_records") or {}).get(SCENARIO_RECORD)
+    if not meta or "scenario" not in meta:
+        return None, f"the bag has no {SCENARIO_RECORD} record"
+    try:
+        d = json.loads(meta["scenario"])
+    except ValueError:
+        return None, f"the bag's {SCENARIO_RECORD} record is not JSON"
+    if not isinstance(d, dict):
+        return None, f"the bag's {SCENARIO_RECORD} record is not a JSON object"
+    names = {f.name for f in fields(Scenario)}
+    unknown = sorted(set(d) - names)
+    try:
+        sc = Scenario(**{k: v for k, v in d.items() if k in names})
+    except (BadInput, TypeError) as e:
+        return None, f"the bag's {SCENARIO_RECORD} record is invalid ({e})"
+    return sc, (f"ignored unknown scenario option(s) {', '.join(unknown)}" if unknown else "")
+
+
+def check_topic_types(summary: dict, topics, bag_dir) -> None:
+    """BadInput if a contract topic in the bag has another type than SPEC s4 says."""
+    for t in topics:
+        have = (summary["topics"].get(t) or {}).get("type")
+        if have and have != C.topic_type(t):
+            raise BadInput(f"bag {bag_dir}: {t} is {have}, the contract (SPEC s4) says {C.topic_type(t)}")
+
+
+def _grid_ns(stamps) -> int | None:
+    """The sample period of a set of stamps (smallest positive spacing), or None."""
+    s = np.unique(np.asarray(sorted(stamps), dtype=np.int64))
+    d = np.diff(s)
+    d = d[d > 0]
+    return int(d.min()) if len(d) else None
+
+
 def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
-    """A RunLog from a bag with the SPEC s4 topics (a bag cut short is read up to its end)."""
+    """A RunLog from a bag with the SPEC s4 topics.
+
+    Hardened for what a crash or a foreign tool leaves behind:
+    * a bag cut short (an .mcap without summary, no metadata.yaml) is read up
+      to its last complete chunk, and ``truncated`` is set;
+    * without a usable ``auv_dive_scenario`` record (another recorder, a bag
+      rewritten by a tool) the defaults are used, with the sample period taken
+      from the stamps and the duration from the samples found; the RunLog then
+      says so in ``scenario_note`` (``scenario_from_bag`` False) and
+      ``truncated`` only reflects the file's state;
+    * missing topics or topics of the wrong type raise BadInput naming them.
+    """
     ensure_ros_env()
     from auv_dive_msgs_py import bag as B
     from auv_dive_msgs_py import convert as cv
@@ -90,16 +144,20 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
     from .runner import RunLog
 
     summary = B.bag_summary(bag_dir)
-    if scenario is None:
-        meta = summary.get("metadata_records", {}).get(SCENARIO_RECORD)
-        scenario = Scenario.from_dict(json.loads(meta["scenario"])) if meta else Scenario()
     have = set(summary["topics"])
     needed = (C.GROUND_TRUTH, C.STATE_ESTIMATE, C.ELEVATOR_CMD)
     missing = [t for t in needed if t not in have]
     if missing:
-        raise BadInput(f"bag {bag_dir} lacks topic(s) {', '.join(missing)}")
-    Ts_ns = scenario.Ts_ns
-    rows: dict[str, dict[int, object]] = {t: {} for t in RECORDED}
+        cut = " (it was cut short before any complete sample)" if summary.get("truncated") else ""
+        raise BadInput(f"bag {bag_dir} lacks topic(s) {', '.join(missing)}{cut}")
+    check_topic_types(summary, [t for t in RECORDED if t in have], bag_dir)
+    note, from_bag = "", scenario is not None
+    if scenario is None:
+        scenario, note = scenario_from_summary(summary)
+        from_bag = scenario is not None
+    # Messages by stamp first; the sample grid needs the scenario's Ts, which
+    # a bag without a scenario record only tells through its stamps.
+    raw: dict[str, dict[int, object]] = {t: {} for t in RECORDED}
     for topic, _type, _log_ns, _pub_ns, msg in B.read_messages(bag_dir, topics=[t for t in RECORDED if t in have]):
         if topic == C.GROUND_TRUTH or topic == C.STATE_ESTIMATE:
             t_ns, v = cv.odometry_to_x(msg)
@@ -114,11 +172,24 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
             v = cv.diagnostics_to_dict(msg)
         else:
             continue
-        rows[topic][C.sample_index(t_ns, Ts_ns)] = v
+        raw[topic].setdefault(t_ns, v)  # the first copy of a stamp (a retransmission repeats it)
+    if scenario is None:
+        grid = _grid_ns(raw[C.GROUND_TRUTH])
+        Ts = grid / 1e9 if grid else Scenario.Ts
+        n = len(set(raw[C.GROUND_TRUTH]) & set(raw[C.STATE_ESTIMATE]) & set(raw[C.ELEVATOR_CMD]))
+        try:
+            scenario = Scenario(Ts=Ts, duration=max(n, 1) * Ts)
+        except BadInput:
+            scenario = Scenario(duration=max(n, 1) * Scenario.Ts)
+        note = f"{note}: using the defaults"
+    Ts_ns = scenario.Ts_ns
+    rows: dict[str, dict[int, object]] = {
+        t: {C.sample_index(t_ns, Ts_ns): v for t_ns, v in raw[t].items()} for t in RECORDED}
     # Samples present on all three essential topics, in order.
     ks = sorted(set(rows[C.GROUND_TRUTH]) & set(rows[C.STATE_ESTIMATE]) & set(rows[C.ELEVATOR_CMD]))
     if not ks:
-        raise BadInput(f"bag {bag_dir} holds no complete sample")
+        cut = " (it was cut short before any complete sample)" if summary.get("truncated") else ""
+        raise BadInput(f"bag {bag_dir} holds no complete sample{cut}")
     K = len(ks)
     x = np.array([rows[C.GROUND_TRUTH][k] for k in ks])
     xhat = np.array([rows[C.STATE_ESTIMATE][k] for k in ks])
@@ -129,8 +200,8 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
     values = [d.get("values", d) if isinstance(d, dict) else {} for d in diags]
     # The applied angle is the plant's rate-limited response to the commands.
     delta = applied_elevator(cmd, scenario)
-    truncated = bool(summary.get("truncated")) or K < scenario.steps
-    return RunLog(
+    truncated = bool(summary.get("truncated")) or (from_bag and K < scenario.steps)
+    log = RunLog(
         scenario=scenario, t=np.array(ks) * scenario.Ts, x=x, y=y, xhat=xhat, delta_cmd=cmd,
         delta=delta, wave=wave,
         solve_time_us=np.array([float(v.get("solve_time_us", np.nan)) for v in values]),
@@ -140,6 +211,10 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
         fallback=[(k, v["fallback"]) for k, v in zip(ks, values) if v.get("fallback")],
         truncated=truncated,
     )
+    # Where the scenario came from, for `report` to say (RunLog has no field for it).
+    log.scenario_from_bag = from_bag
+    log.scenario_note = note
+    return log
 
 
 def applied_elevator(cmd: np.ndarray, scenario: Scenario) -> np.ndarray:

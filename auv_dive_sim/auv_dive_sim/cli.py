@@ -86,10 +86,15 @@ def cmd_observer_gain(args) -> int:
 
 def _check_out(out: str) -> str:
     out = os.path.abspath(out)
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise BadInput(f"output path {out} exists and is not a directory")
     if os.path.exists(out) and os.listdir(out):
         raise BadInput(f"output directory {out} exists and is not empty")
     parent = os.path.dirname(out)
-    os.makedirs(parent, exist_ok=True)
+    try:
+        os.makedirs(parent, exist_ok=True)
+    except OSError as e:
+        raise BadInput(f"cannot create output directory {out}: {e.strerror or e}") from None
     if not os.access(parent, os.W_OK):
         raise BadInput(f"output directory {out} is not writable")
     return out
@@ -110,11 +115,20 @@ def cmd_simulate(args) -> int:
 
 def cmd_launch(args) -> int:
     sc = _scenario(args)
-    out = _check_out(args.out)
-    from .session import run_graph_session
+    from auv_dive_msgs_py.node_common import as_float, check_mode
 
-    metrics = run_graph_session(sc, out, mode=args.mode, figures=not args.no_figures,
-                                timeout_s=args.timeout)
+    from .faults import FaultSchedule
+    from .launcher import CMD_TIMEOUT_S, check_out_dir, run_session
+
+    check_mode(args.mode)
+    faults = FaultSchedule.parse(args.inject or [], duration=sc.duration)
+    if args.timeout is not None:
+        as_float("--timeout", args.timeout, positive=True)
+    cmd_timeout = as_float("--cmd-timeout", CMD_TIMEOUT_S if args.cmd_timeout is None else args.cmd_timeout,
+                           positive=True)
+    out = check_out_dir(_check_out(args.out))
+    metrics = run_session(sc, out, mode=args.mode, figures=not args.no_figures, timeout_s=args.timeout,
+                          faults=faults, cmd_timeout_s=cmd_timeout)
     if not args.quiet:
         d = metrics["depth"]
         print(f"wrote {out} ({args.mode} graph run): settling {d['settling_time_s']} s, "
@@ -134,11 +148,55 @@ def cmd_report(args) -> int:
     os.makedirs(out, exist_ok=True)
     log = log_from_bag(args.bag)
     metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(log.scenario))
+    # Where the scenario came from (the bag's record, or defaults and why).
+    metrics["scenario_from_bag"] = bool(getattr(log, "scenario_from_bag", True))
+    if getattr(log, "scenario_note", ""):
+        metrics["scenario_note"] = log.scenario_note
     write_json_atomic(os.path.join(out, "metrics.json"), metrics)
     if not args.no_figures:
         plot_run(log, out)
     note = " (the bag was cut short: metrics cover what is there)" if log.truncated else ""
     print(f"wrote {out}/metrics.json from {len(log.t)} samples{note}")
+    if getattr(log, "scenario_note", ""):
+        print(f"note: {log.scenario_note}")
+    return 0
+
+
+def cmd_replay(args) -> int:
+    from .replay import RERUN_MODES, run_replay
+
+    if args.rerun not in RERUN_MODES:
+        raise BadInput(f"unknown --rerun {args.rerun!r} (choose from {', '.join(RERUN_MODES)})")
+    out = _check_out(args.out) if args.out and args.rerun != "none" else args.out
+    res = run_replay(args.bag, args.rerun, out=out, rate=args.rate, timeout_s=args.timeout, delay_s=args.delay)
+    if args.quiet:
+        return 0
+    if args.rerun == "none":
+        print(f"played {res['messages']} messages of {len(res['topics'])} topics in {res['wall_s']:.2f} s "
+              f"(bag {res['bag_duration_s']:.2f} s at x{res['rate']:g})")
+        return 0
+    for n in res["notes"]:
+        print(f"note: {n}")
+    for topic, f in res.get("node_faults", {}).items():
+        if f["count"]:
+            t0, msg = f["first"][0]
+            print(f"note: {f['count']} non-OK status(es) on {topic}, the first at t = {t0:.2f} s: {msg}")
+    d = ", ".join(f"{t} {v:.3g}" if v is not None else f"{t} (not in the source)"
+                  for t, v in res["max_abs_diff"].items())
+    verdict = "reproduced" if res["reproduced"] else "NOT reproduced"
+    print(f"wrote {res['bag']}: {res['steps']} steps in {res['wall_s']:.2f} s ({res['steps_per_s']:.0f} steps/s); "
+          f"max |fresh - recorded|: {d} ({verdict} to {res['tolerance']:g})")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import bench_table_markdown, run_bench
+
+    result = run_bench(quick=args.quick, out_dir=args.out)
+    if args.json:
+        _print_json(result)
+    else:
+        print(bench_table_markdown(result))
     return 0
 
 
@@ -169,6 +227,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_args(la)
     la.add_argument("--mode", default="lockstep", help="lockstep|realtime (default lockstep)")
     la.add_argument("--timeout", type=float, default=None, help="wall-clock limit for the run, s")
+    la.add_argument("--inject", action="append", default=[], metavar="KIND@T[:DUR]",
+                    help="inject a fault (repeatable): nan-measurement, drop-measurement, stale-measurement, "
+                         "spike-measurement (DUR sim s, default 0.1; spike 0.05), kill-observer, kill-controller "
+                         "(killed at sim time T, restarted DUR wall s later, default 1)")
+    la.add_argument("--cmd-timeout", type=float, default=None, dest="cmd_timeout",
+                    help="lockstep: wall s the sim waits for a command before holding the last one (default 0.5)")
     la.add_argument("--out", required=True, help="output directory (bag/, metrics.json, figures, logs/)")
     la.add_argument("--no-figures", action="store_true")
     la.add_argument("--quiet", action="store_true")
@@ -179,6 +243,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True)
     r.add_argument("--no-figures", action="store_true")
     r.set_defaults(func=cmd_report)
+
+    rp = sub.add_parser("replay", help="feed a bag's inputs to fresh nodes and record them, or play the bag")
+    rp.add_argument("bag", help="bag directory (rosbag2 layout) or .mcap file")
+    rp.add_argument("--rerun", required=True,
+                    help="observer|controller|both: re-run fresh node(s) in lockstep on the recorded inputs; "
+                         "none: play every recorded topic at --rate x real time (no nodes)")
+    rp.add_argument("--out", default=None, help="output directory (bag/, replay.json, logs/); needed to re-run")
+    rp.add_argument("--rate", type=float, default=None,
+                    help="x real time: play speed for --rerun none (default 1); for a re-run a cap on "
+                         "the lockstep pace (default: as fast as the nodes answer)")
+    rp.add_argument("--delay", type=float, default=1.0, help="--rerun none: seconds for discovery before playing")
+    rp.add_argument("--timeout", type=float, default=None, help="wall-clock limit for a re-run, s")
+    rp.add_argument("--quiet", action="store_true")
+    rp.set_defaults(func=cmd_replay)
+    b = sub.add_parser("bench", help="timing benchmark of estimator, controller, loop and graph")
+    b.add_argument("--json", action="store_true")
+    b.add_argument("--quick", action="store_true", help="short version (under a minute)")
+    b.add_argument("--out", default=None, help="also write bench.json, bench.md and figures here (e.g. docs)")
+    b.set_defaults(func=cmd_bench)
     return p
 
 

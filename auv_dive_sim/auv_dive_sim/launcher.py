@@ -14,6 +14,14 @@ values) plus a few node-specific ``-p name:=value`` arguments, and waits:
 4. the observer and MPC are then stopped by SIGINT (SIGTERM after
    ``grace_s``, SIGKILL after as long again).
 
+Fault injection (``faults``: a FaultSchedule or specs, see ``faults.py``):
+measurement faults go to the sim as its ``faults`` parameter; for a kill the
+sim prints ``sim_node: inject kill-observer@T:DUR`` when it reaches T (and
+pauses in lockstep); this launcher then sends SIGKILL to that node and
+starts it again, with the same command line, DUR wall seconds later (its log
+is appended to).  ``cmd_timeout_s`` (default 0.5 s wall) is passed to the
+sim: how long it waits for a command before holding the last one.
+
 Any failure, timeout, KeyboardInterrupt or SIGTERM of the caller stops every
 process the same way, in a ``finally``.  The bag is written to
 ``out_dir/.partial/bag`` and moved to ``out_dir/bag`` only when the run
@@ -95,8 +103,28 @@ def _bad_input_line(path: str, exe: str) -> Optional[str]:
     return lines[-1] if lines else None
 
 
+#: Sim default: how long (wall s) it waits for a command before holding the last one.
+CMD_TIMEOUT_S = 0.5
+
+
+def check_out_dir(out_dir: str) -> str:
+    """The run directory, created and proven writable now (BadInput otherwise)."""
+    import tempfile
+
+    out_dir = os.path.abspath(out_dir)
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix='.probe-', dir=out_dir)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise BadInput(f'cannot write to output directory {out_dir}: {e.strerror or e}') from None
+    return out_dir
+
+
 def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Optional[float] = None,
-              extra_env: Optional[Dict[str, str]] = None, grace_s: float = 5.0) -> dict:
+              extra_env: Optional[Dict[str, str]] = None, grace_s: float = 5.0,
+              faults=None, cmd_timeout_s: float = CMD_TIMEOUT_S) -> dict:
     """Run the four-node graph for ``sc``; leave ``out_dir/bag`` (complete) and return a summary.
 
     Summary keys: mode, steps, bag, params_file, logs {role: path},
@@ -109,11 +137,15 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     check_mode(mode)
     if not isinstance(sc, Scenario):
         raise BadInput(f'run_graph needs a Scenario, got {type(sc).__name__}')
-    out_dir = os.path.abspath(out_dir)
+    from auv_dive_msgs_py.node_common import as_float
+
+    from .faults import FaultSchedule, KILL_ROLE
+    sched = faults if isinstance(faults, FaultSchedule) else FaultSchedule.parse(faults, sc.duration)
+    cmd_timeout_s = as_float('cmd_timeout_s', cmd_timeout_s, positive=True)
+    out_dir = check_out_dir(out_dir)
     final_bag = os.path.join(out_dir, 'bag')
     if os.path.exists(final_bag) and (not os.path.isdir(final_bag) or os.listdir(final_bag)):
         raise BadInput(f'{final_bag} exists: choose another --out')
-    os.makedirs(out_dir, exist_ok=True)
     staging = os.path.join(out_dir, '.partial')
     shutil.rmtree(staging, ignore_errors=True)
     os.makedirs(staging)
@@ -129,10 +161,15 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     sim_time = 'true' if mode == 'lockstep' else 'false'
     node_args = {
         'recorder': [f'bag:={tmp_bag}', f'use_sim_time:={sim_time}'],
-        'observer': [f'use_sim_time:={sim_time}'],
-        'mpc': [f'use_sim_time:={sim_time}'],
-        'sim': ['wait_for:=observer,mpc,recorder'],
+        # u(k-1) is either there within ms of y(k) or the sim held it: wait less than the sim
+        'observer': [f'use_sim_time:={sim_time}', f'u_wait_s:={min(0.25, cmd_timeout_s / 2):g}',
+                     'expect_subscribers:=2'],           # estimate -> mpc, recorder
+        'mpc': [f'use_sim_time:={sim_time}', 'expect_subscribers:=3'],  # cmd -> sim, observer, recorder
+        'sim': ['wait_for:=observer,mpc,recorder', f'cmd_timeout_s:={cmd_timeout_s:g}',
+                f'retry_s:={min(0.1, cmd_timeout_s / 4):g}'],
     }
+    if sched:
+        node_args['sim'].append(f'faults:={sched}')
     cmds = {}
     for role, (pkg, exe) in NODES.items():
         args = ['--ros-args', '--params-file', params]
@@ -145,7 +182,9 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
 
     logs = {role: os.path.join(log_dir, f'{role}.log') for role in NODES}
     procs: Dict[str, subprocess.Popen] = {}
-    deadline = time.monotonic() + (timeout_s if timeout_s is not None else _default_timeout(sc, mode))
+    # a killed node costs its dead time plus a restart (imports, gain synthesis, discovery)
+    default_timeout = _default_timeout(sc, mode) + sum(f.dur + 30.0 for f in sched.kills)
+    deadline = time.monotonic() + (timeout_s if timeout_s is not None else default_timeout)
     t0 = time.monotonic()
     prev_term = None
     if threading.current_thread() is threading.main_thread():
@@ -153,18 +192,48 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
             raise KeyboardInterrupt
         prev_term = signal.signal(signal.SIGTERM, _on_term)
     ok = False
+
+    def start(role, mode_='w'):
+        argv, env = cmds[role]
+        with open(logs[role], mode_, encoding='utf-8') as log:
+            # own session: a terminal's Ctrl-C reaches the launcher, which stops them in order
+            procs[role] = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                           stdin=subprocess.DEVNULL, start_new_session=True)
+
+    dead: Dict[str, float] = {}      # role -> wall time (monotonic) to restart it
+    injected: List[dict] = []
+    sim_log_pos = 0
     try:
-        for role, (argv, env) in cmds.items():
-            with open(logs[role], 'w', encoding='utf-8') as log:
-                # own session: a terminal's Ctrl-C reaches the launcher, which stops them in order
-                procs[role] = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                               stdin=subprocess.DEVNULL, start_new_session=True)
+        for role in cmds:
+            start(role)
         t_sim_done = None
         while True:
             time.sleep(0.05)
+            if sched.kills:
+                sim_log_pos, specs = _new_inject_lines(logs['sim'], sim_log_pos)
+                for spec in specs:
+                    f = next((f for f in sched.kills if f.spec() == spec), None)
+                    role = KILL_ROLE.get(f.kind) if f else None
+                    if role is None or role in dead:
+                        continue
+                    p = procs[role]
+                    if p.poll() is None:
+                        p.kill()       # SIGKILL: no clean-up, as a crash
+                        p.wait()
+                    dead[role] = time.monotonic() + f.dur
+                    injected.append({'fault': spec, 'role': role, 'killed_wall_s': time.monotonic() - t0})
+            for role, t_restart in list(dead.items()):
+                if time.monotonic() >= t_restart:
+                    del dead[role]
+                    with open(logs[role], 'a', encoding='utf-8') as log:
+                        log.write(f'\n--- launcher: restarted after an injected kill ---\n')
+                    start(role, 'a')
+                    for d in injected:
+                        if d['role'] == role and 'restarted_wall_s' not in d:
+                            d['restarted_wall_s'] = time.monotonic() - t0
             rcs = {r: p.poll() for r, p in procs.items()}
             for role, rc in rcs.items():
-                if rc is None or rc == 0 and role in ('sim', 'recorder'):
+                if rc is None or rc == 0 and role in ('sim', 'recorder') or role in dead:
                     continue
                 exe = NODES[role][1]
                 line = _bad_input_line(logs[role], exe) if rc == 2 else None
@@ -202,7 +271,75 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     os.replace(tmp_bag, final_bag)
     shutil.rmtree(staging, ignore_errors=True)
     return {'mode': mode, 'steps': sc.steps, 'bag': final_bag, 'params_file': params, 'logs': logs,
-            'returncodes': rcs, 'wall_s': wall, **_bag_facts(final_bag)}
+            'returncodes': rcs, 'wall_s': wall, 'faults': str(sched), 'kills': injected,
+            **_bag_facts(final_bag)}
+
+
+def _new_inject_lines(path: str, pos: int):
+    """(new position, [fault spec]) of the sim's ``sim_node: inject SPEC at ...`` lines after pos."""
+    try:
+        with open(path, 'rb') as f:
+            f.seek(pos)
+            data = f.read()
+    except OSError:
+        return pos, []
+    end = data.rfind(b'\n') + 1      # only whole lines
+    specs = []
+    for line in data[:end].decode('utf-8', 'replace').splitlines():
+        if line.startswith('sim_node: inject '):
+            specs.append(line.split()[2])
+    return pos + end, specs
+
+
+class _nan_measurements_readable:
+    """Let bagio.log_from_bag read an injected nan-measurement (a NaN pitch quaternion,
+    which convert.measurement_to_y rejects) as y = [nan, nan].  Only needed until
+    log_from_bag decodes such samples itself (reported to the lead)."""
+
+    def __enter__(self):
+        from auv_dive_msgs_py import convert as cv
+
+        self._orig = orig = cv.measurement_to_y
+
+        def tolerant(msg):
+            try:
+                return orig(msg)
+            except BadInput:
+                import math
+                return cv.header_ns(msg), __import__('numpy').array([msg.pose.pose.position.z, math.nan])
+
+        cv.measurement_to_y = tolerant
+        return self
+
+    def __exit__(self, *exc):
+        from auv_dive_msgs_py import convert as cv
+
+        cv.measurement_to_y = self._orig
+        return False
+
+
+def run_session(sc: Scenario, out: str, mode: str = 'lockstep', figures: bool = True,
+                timeout_s: Optional[float] = None, faults=None,
+                cmd_timeout_s: float = CMD_TIMEOUT_S) -> dict:
+    """`auv-dive launch`: session.run_graph_session plus fault injection (metrics['faults'])."""
+    from .bagio import log_from_bag
+    from .metrics import compute_metrics
+    from .session import rate_limit_of, write_json_atomic
+
+    summary = run_graph(sc, out, mode=mode, timeout_s=timeout_s, faults=faults, cmd_timeout_s=cmd_timeout_s)
+    with _nan_measurements_readable():
+        log = log_from_bag(os.path.join(out, 'bag'), scenario=sc)
+    metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(sc))
+    metrics['graph'] = {'mode': mode, 'wall_s': summary.get('wall_s'), 'topics': summary.get('topics')}
+    if summary.get('faults'):
+        metrics['faults'] = {'injected': summary['faults'], 'kills': summary['kills'],
+                             'sim_timeouts': summary.get('sim', {}).get('timeouts')}
+    write_json_atomic(os.path.join(out, 'metrics.json'), metrics)
+    if figures:
+        from .figures import plot_run
+
+        plot_run(log, out)
+    return metrics
 
 
 def _bag_facts(bag: str) -> dict:

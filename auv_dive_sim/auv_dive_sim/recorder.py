@@ -17,6 +17,14 @@ Stopping, whichever comes first:
   once every topic named 'expect:<topic>' in it has at least that many
   messages, or ``complete_grace_s`` wall seconds later (missing counts are
   then reported on stderr).
+
+Integrity: an unwritable bag location, a bag directory in use, or less free
+space than ``min_free_mb`` (default -1 = auto: max(8 MB, 0.5 MB per minute of
+the scenario's duration, ~10x the measured 51 kB/s)) is an error at start
+(exit 2, one line).  A write that fails during the run (disk full) stops the
+recorder with one line on stderr and exit 1, after closing what can be
+closed; it is never silent.  SIGKILL leaves every complete chunk readable
+(see ``auv_dive_msgs_py.bag``).
 The scenario parameters are stored in the bag (metadata record
 ``auv_dive_scenario``) so ``auv-dive report`` knows what ran.
 """
@@ -38,7 +46,7 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
 
-NODE_PARAMS = {'bag': '', 'stop_on_complete': True, 'complete_grace_s': 10.0}
+NODE_PARAMS = {'bag': 'none', 'stop_on_complete': True, 'complete_grace_s': 10.0, 'min_free_mb': -1.0}
 SCENARIO_RECORD = 'auv_dive_scenario'  # = bagio.SCENARIO_RECORD
 #: Reader queue depth per topic (50 s of a 100 Hz topic).
 RECORDER_DEPTH = 5000
@@ -50,13 +58,25 @@ class RecorderNode(Node):
         p = nc.declare_params(self, NODE_PARAMS)
         self.sc = nc.scenario_from_params(p)
         nc.check_mode(p['mode'])
-        if not str(p['bag']):
+        bag = '' if p['bag'] is None else str(p['bag'])
+        if bag.strip().lower() in ('', 'none'):
             raise nc.BadInput('bag: give the bag directory (-p bag:=DIR)')
         self.stop_on_complete = nc.as_bool('stop_on_complete', p['stop_on_complete'])
         self.grace_s = nc.as_float('complete_grace_s', p['complete_grace_s'], positive=True)
+        min_free = nc.as_float('min_free_mb', p['min_free_mb'])
+        if min_free < 0:
+            min_free = max(8.0, 0.5 * self.sc.duration / 60.0)
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.write_error = None
         from auv_dive_msgs_py.bag import BagWriter
-        self.writer = BagWriter(str(p['bag']))
+        self.writer = BagWriter(bag)   # BadInput for an unwritable / occupied location
+        try:
+            check_free_space(bag, min_free)
+        except nc.BadInput:
+            import shutil
+            self.writer.close()
+            shutil.rmtree(bag, ignore_errors=True)   # nothing recorded: leave nothing behind
+            raise
         meta = {'scenario': json.dumps(self.sc.to_dict())}
         if hasattr(self.writer, 'add_metadata'):
             self.writer.add_metadata(SCENARIO_RECORD, meta)
@@ -90,7 +110,11 @@ class RecorderNode(Node):
         self.last[topic] = data
         recv = self.sim_ns if self.sim_time else self.get_clock().now().nanoseconds
         src = info.get('source_timestamp') if isinstance(info, dict) else None
-        self.writer.write(topic, data, recv, src if src else recv)
+        try:
+            self.writer.write(topic, data, recv, src if src else recv)
+        except OSError as e:   # disk full, file system gone: stop, loudly
+            self.write_error = f'{e.strerror or e} writing {self.writer.mcap_path}'
+            return
         self.counts[topic] += 1
         if topic == C.SIM_DIAGNOSTICS and self.stop_on_complete:
             d = cv.diagnostics_to_dict(deserialize_message(data, cv.DiagnosticArray))
@@ -107,7 +131,7 @@ class RecorderNode(Node):
         from rclpy.executors import SingleThreadedExecutor
         self.ex = ex = SingleThreadedExecutor()
         ex.add_node(self)
-        while not stop:
+        while not stop and self.write_error is None:
             ex.spin_once(timeout_sec=0.05)
             if self.complete_at is not None:
                 short = self.shortfall()
@@ -119,14 +143,36 @@ class RecorderNode(Node):
                         file=sys.stderr, flush=True)
                     break
         self.close()
+        if self.write_error is not None:
+            print(f'recorder: write failed, recording stopped: {self.write_error}', file=sys.stderr, flush=True)
+            return 1
         n = sum(self.counts.values())
         print(f'recorder: {n} messages in {self.writer.bag_dir}', file=sys.stderr, flush=True)
         return 0
 
     def close(self):
-        self.writer.close()
+        try:
+            self.writer.close()
+        except OSError as e:
+            self.write_error = self.write_error or f'{e.strerror or e} closing {self.writer.bag_dir}'
         if getattr(self, 'ex', None) is not None:
             self.ex.shutdown(timeout_sec=0)
+
+
+def check_free_space(bag: str, min_free_mb: float) -> None:
+    """BadInput unless the file system that will hold ``bag`` has min_free_mb MB free."""
+    import os
+    import shutil
+
+    d = os.path.abspath(bag)
+    while d and not os.path.exists(d):
+        d = os.path.dirname(d)
+    try:
+        free = shutil.disk_usage(d).free / 1e6
+    except OSError as e:
+        raise nc.BadInput(f'bag {bag!r}: cannot check free space: {e.strerror or e}') from None
+    if free < min_free_mb:
+        raise nc.BadInput(f'bag {bag!r}: only {free:.1f} MB free, need {min_free_mb:g} MB (min_free_mb)')
 
 
 def main(args=None) -> int:

@@ -21,12 +21,25 @@ Lockstep (``mode:=lockstep``, the default), sample t_k = k Ts_ns:
    No command within ``retry_s``: y(k) is sent again (the observer and MPC
    answer a repeated stamp from their cache, so nothing is computed twice and
    the recorder drops the byte-identical copy).  No command within
-   ``cmd_timeout_s``: hold the last command, WARN on /auv/sim/diagnostics,
-   go on.
+   ``cmd_timeout_s`` (wall seconds, default 0.5): hold the last command
+   (zero-order hold), WARN on /auv/sim/diagnostics with the held value, go on.
+   This keeps sim time moving through a dead or restarting observer / MPC
+   (a node killed by fault injection rejoins by answering the retransmitted
+   y(k)).
 3. completion: a diagnostics status 'complete' whose values hold the expected
    message counts ('expect:<topic>') that the recorder waits for; the sim
    then waits (at most 5 s) until every reliable message it sent is
    acknowledged and exits 0.
+
+Fault injection (``faults:="KIND@T[:DUR],..."``, see ``auv_dive_sim.faults``):
+measurement faults change what /auv/measurement carries for the samples in
+[T, T+DUR) (NaN, dropped, frozen, spiked; ground truth stays true); a
+dropped sample is not waited for (the held command is applied).  A kill
+(``kill-observer``, ``kill-controller``) is announced at the first sample
+t_k >= T, before y(k) is sent, by a line ``sim_node: inject SPEC`` on stdout
+and a WARN status; in lockstep the sim then pauses ``kill_pause_s`` wall
+seconds so the launcher's SIGKILL lands before y(k) goes out.  The start and
+end of every measurement fault are WARN statuses on /auv/sim/diagnostics.
 
 Realtime (``mode:=realtime``): a wall-clock loop at Ts; at each tick the
 plant steps with the latest command received (zero-order hold), then y(k)
@@ -53,9 +66,11 @@ from auv_dive_msgs_py import convert as cv  # noqa: E402
 NODE_PARAMS = {
     'ready_timeout_s': 60.0,
     'settle_s': 0.5,
-    'cmd_timeout_s': 10.0,
-    'retry_s': 1.0,
+    'cmd_timeout_s': 0.5,
+    'retry_s': 0.1,
     'wait_for': 'observer,mpc',
+    'faults': 'none',
+    'kill_pause_s': 0.3,
 }
 ROLES = ('observer', 'mpc', 'recorder')
 #: Topics whose per-step count the recorder must have before it stops.
@@ -74,7 +89,7 @@ class SimNode(Node):
         self.cmd_timeout_s = nc.as_float('cmd_timeout_s', p['cmd_timeout_s'], positive=True)
         self.retry_s = nc.as_float('retry_s', p['retry_s'], positive=True)
         wf = p['wait_for']
-        # '' / none: start at once (a sim on its own); `-p wait_for:=` arrives as None
+        # none: start at once (a sim on its own)
         wf = '' if wf is None or str(wf).strip().lower() in ('', 'none', '[]') else str(wf)
         roles = [r.strip() for r in wf.strip('[]').split(',') if r.strip()]
         bad = [r for r in roles if r not in ROLES]
@@ -82,6 +97,18 @@ class SimNode(Node):
             raise nc.BadInput(f"wait_for: unknown node(s) {', '.join(map(repr, bad))} "
                               f"(choose from {', '.join(ROLES)})")
         self.roles = set(roles)
+        self.kill_pause_s = max(0.0, nc.as_float('kill_pause_s', p['kill_pause_s']))
+        from .faults import FaultSchedule
+        fs = p['faults']
+        fs = '' if fs is None or str(fs).strip().lower() in ('', 'none', '[]') else str(fs)
+        try:
+            self.faults = FaultSchedule.parse(fs.strip('[]'), duration=self.sc.duration)
+        except nc.BadInput as e:
+            raise nc.BadInput(f'faults: {e}') from None
+        self.fault_now = None          # the measurement fault of the current sample
+        self.y_good = None             # last reading published without a fault (stale source)
+        self.n_pub = {t: 0 for t in SIM_TOPICS}
+        self.injected = []
         from .runner import build_plant
         self.plant, self.sensors = build_plant(self.sc)
         self.Ts_ns = self.sc.Ts_ns
@@ -173,16 +200,60 @@ class SimNode(Node):
             self.ex.spin_once(timeout_sec=0.05)
         return False
 
+    def _faulted_y(self, t_ns, y):
+        """The reading to publish at t_ns under the fault schedule (None = dropped)."""
+        from .faults import apply_measurement_fault
+        f = self.faults.measurement_fault(t_ns) if self.faults else None
+        if f is not self.fault_now:
+            if self.fault_now is not None:
+                self._diag(t_ns, cv.WARN, f'fault {self.fault_now.spec()} ended at t = {t_ns / 1e9:.3f} s',
+                           {'fault': self.fault_now.kind, 'spec': self.fault_now.spec(), 'phase': 'end'})
+            if f is not None:
+                what = {'nan-measurement': 'NaN depth and pitch', 'drop-measurement': 'nothing (dropped)',
+                        'stale-measurement': 'the last good reading (frozen sensor)',
+                        'spike-measurement': 'a spike (depth + 10 m, pitch + 45 deg)'}[f.kind]
+                self._diag(t_ns, cv.WARN, f'fault {f.spec()} injected at t = {t_ns / 1e9:.3f} s: '
+                           f'{C.MEASUREMENT} carries {what} until t = {f.t_end:g} s',
+                           {'fault': f.kind, 'spec': f.spec(), 'phase': 'begin'})
+                self.injected.append(f.spec())
+            self.fault_now = f
+        out = apply_measurement_fault(f, y, self.y_good)
+        if f is None:
+            self.y_good = np.array(y, float)
+        return None if out is None else np.asarray(out, float)
+
+    def _announce_kills(self, t_prev_ns, t_ns, pause: bool):
+        if not self.faults:
+            return
+        for f in self.faults.kills_due(t_prev_ns, t_ns):
+            # The launcher watches stdout for this line and sends the SIGKILL.
+            print(f'sim_node: inject {f.spec()} at t = {t_ns / 1e9:.3f} s', flush=True)
+            self._diag(t_ns, cv.WARN, f'fault {f.spec()} injected at t = {t_ns / 1e9:.3f} s: the launcher '
+                       f'kills the {f.kind[5:]} node and restarts it {f.dur:g} s (wall) later',
+                       {'fault': f.kind, 'spec': f.spec(), 'phase': 'begin'})
+            self.injected.append(f.spec())
+            t_end = time.monotonic() + (self.kill_pause_s if pause else 0.0)
+            while time.monotonic() < t_end:
+                self.ex.spin_once(timeout_sec=0.02)
+
     def _publish_sample(self, t_ns, x, y):
+        """/clock, y(k) (unless the fault schedule drops it) and x(k); the y message or None."""
         self.pubs[C.CLOCK].publish(cv.clock_msg(t_ns))
-        y_msg = cv.measurement_msg(t_ns, y, self.sensors.covariance)
-        self.pubs[C.MEASUREMENT].publish(y_msg)
+        self.n_pub[C.CLOCK] += 1
+        y = self._faulted_y(t_ns, y)
+        y_msg = None
+        if y is not None:
+            y_msg = cv.measurement_msg(t_ns, y, self.sensors.covariance)
+            self.pubs[C.MEASUREMENT].publish(y_msg)
+            self.n_pub[C.MEASUREMENT] += 1
         self.pubs[C.GROUND_TRUTH].publish(cv.odometry_msg(t_ns, x))
+        self.n_pub[C.GROUND_TRUTH] += 1
         return y_msg
 
     def _publish_wave(self, t_ns):
         w = self.plant.last_wave
         self.pubs[C.WAVE_WRENCH].publish(cv.wave_wrench_msg(t_ns, float(w[0]), float(w[1])))
+        self.n_pub[C.WAVE_WRENCH] += 1
 
     # --- the loops ---------------------------------------------------------------
     def run(self, stop) -> int:
@@ -198,20 +269,23 @@ class SimNode(Node):
         else:
             done, extra = self._realtime(stop)
         wall = time.monotonic() - t0
-        expect = {f'expect:{t}': done for t in SIM_TOPICS}
+        expect = {f'expect:{t}': self.n_pub[t] for t in SIM_TOPICS}
         if self.mode == 'lockstep':
             n_loop = len([t for t in self.n_cmd_stamps if t < done * self.Ts_ns])
             expect.update({f'expect:{t}': n_loop for t in LOOP_TOPICS})
         values = {'complete': done == self.K, 'steps': done, 'timeouts': self.timeouts,
                   'retries': self.retries, 'wall_s': wall,
-                  'steps_per_s': done / wall if wall > 0 else 0.0, **extra, **expect}
+                  'steps_per_s': done / wall if wall > 0 else 0.0,
+                  'faults_injected': ','.join(self.injected), **extra, **expect}
         level = cv.OK if (done == self.K and not self.timeouts) else cv.WARN
         self._diag(done * self.Ts_ns, level, 'complete' if done == self.K else 'stopped', values)
         print(f"sim_node: {values['steps']} steps in {wall:.2f} s "
               f"({values['steps_per_s']:.0f} steps/s), {self.timeouts} timeouts", file=sys.stderr, flush=True)
-        # Reliable delivery of the last messages before the participant goes away.
+        # Reliable delivery of the last messages before the participant goes away
+        # (one 5 s budget in all: a killed node's reader may still be matched).
+        t_end = time.monotonic() + 5.0
         for pub in self.pubs.values():
-            pub.wait_for_all_acked(Duration(seconds=5.0))
+            pub.wait_for_all_acked(Duration(seconds=max(0.0, t_end - time.monotonic())))
         return 0
 
     def _lockstep(self, stop):
@@ -219,22 +293,28 @@ class SimNode(Node):
         k = 0
         while k < self.K and not stop:
             t_ns = k * self.Ts_ns
+            self._announce_kills((k - 1) * self.Ts_ns if k else -1, t_ns, pause=True)
             x = self.plant.x
             y = self.sensors.measure(x)
             y_msg = self._publish_sample(t_ns, x, y)
             now = time.monotonic()
             t_retry, t_give_up = now + self.retry_s, now + self.cmd_timeout_s
-            while t_ns not in self.cmds and not stop:
+            # a dropped y(k) gets no answer: apply the held command at once
+            while y_msg is not None and t_ns not in self.cmds and not stop:
                 self.ex.spin_once(timeout_sec=0.05)
                 now = time.monotonic()
                 if now > t_give_up:
                     self.timeouts += 1
                     self._diag(t_ns, cv.WARN, f'no command for t = {t_ns / 1e9:.3f} s within '
                                f'{self.cmd_timeout_s:g} s: holding {u_held!r} rad',
-                               {'k': k, 'held': u_held})
+                               {'k': k, 'held': u_held, 'fault': 'cmd_timeout'})
                     break
                 if now > t_retry:
                     self.retries += 1
+                    # 'held' first: a restarting MPC takes u(k-1) from it
+                    self._diag(t_ns, cv.WARN, f'no command for t = {t_ns / 1e9:.3f} s after '
+                               f'{now - t_give_up + self.cmd_timeout_s:.2f} s: y(k) sent again, holding '
+                               f'{u_held!r} rad meanwhile', {'k': k, 'held': u_held, 'fault': 'cmd_retry'})
                     self.pubs[C.MEASUREMENT].publish(y_msg)
                     t_retry = now + self.retry_s
             if stop:
@@ -254,6 +334,7 @@ class SimNode(Node):
         t0 = time.monotonic()
         k = 0
         x = self.plant.x
+        self._announce_kills(-1, 0, pause=False)
         self._publish_sample(0, x, self.sensors.measure(x))
         while k < self.K and not stop:
             due = t0 + (k + 1) * Ts
@@ -270,6 +351,7 @@ class SimNode(Node):
             k += 1
             if k < self.K:
                 x = self.plant.x
+                self._announce_kills((k - 1) * self.Ts_ns, k * self.Ts_ns, pause=False)
                 self._publish_sample(k * self.Ts_ns, x, self.sensors.measure(x))
         lat = np.array(late) * 1e3 if late else np.zeros(1)
         return k, {'late_ms_median': float(np.median(lat)), 'late_ms_p99': float(np.percentile(lat, 99)),

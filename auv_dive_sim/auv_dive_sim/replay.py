@@ -1,0 +1,598 @@
+"""`auv-dive replay`: feed a bag's recorded inputs to fresh nodes, or play a bag back.
+
+Re-run (``rerun`` = observer | controller | both), SPEC s7
+-----------------------------------------------------------
+Fresh node processes are started the ``ros2 run`` way (``launcher``'s
+``run_command``, one params file from the bag's ``auv_dive_scenario`` record,
+``use_sim_time:=true``), and this process plays the sim's part of the
+lockstep protocol (sim_node) with the bag's recorded inputs instead of a plant:
+
+=========== ============================================== ==========================
+rerun       inputs published at t_k (recorded bytes)        awaited output stamped t_k
+=========== ============================================== ==========================
+observer    /auv/elevator_cmd(t_{k-1}) = u(k-1), then y(k)  /auv/state_estimate
+controller  /auv/reference (when it changes), x^(k)          /auv/elevator_cmd
+both        /auv/reference (when it changes), y(k)           /auv/state_estimate and
+                                                             /auv/elevator_cmd (the fresh
+                                                             MPC closes the loop with the
+                                                             fresh observer)
+=========== ============================================== ==========================
+
+/clock(t_k) goes first at every step.  Nothing is published for t_{k+1}
+before the awaited outputs of t_k have arrived; if they do not come within
+``retry_s`` the step's inputs are sent again (the nodes answer a repeated
+stamp from their cache, as in a graph run), and after ``step_timeout_s`` the
+replay fails naming the step and the node logs.  For observer:=truth the
+observer's input is /auv/ground_truth instead of y(k).
+
+Recording: a ``BagWriter`` inside the player, not the recorder node.  The
+player knows when each sample is complete (it waits for it), so it needs
+neither the recorder's expected-count completion handshake nor a fourth
+process; log_time is exactly the sim time t_k it published.  ``out/bag``
+holds /clock, the inputs as published, the fresh nodes' outputs (estimate,
+command, their diagnostics) and, copied from the source for `report` and
+Foxglove, /auv/ground_truth and /auv/wave_wrench; plus the scenario record
+and an ``auv_dive_replay`` record (source, rerun).  It is written under
+``out/.partial`` and moved into place only when the replay completed.
+``out/replay.json`` holds the speed and the largest difference between the
+fresh and the recorded outputs.
+
+Play (``rerun`` = none): every recorded topic of a known type is published
+in log-time order at ``rate`` x real time (a ``ros2 bag play`` stand-in for
+pip-only installs; /clock is played like any other topic), after
+``delay_s`` seconds for subscribers to be discovered.  No node is started
+and nothing is recorded.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from auv_dive_msgs_py import contract as C
+from auv_dive_msgs_py.errors import BadInput
+from auv_dive_msgs_py.ros_env import ensure_ros_env
+from auv_dive_msgs_py.scenario import Scenario
+
+RERUN_MODES = ('observer', 'controller', 'both', 'none')
+#: Fresh outputs must equal the recorded ones to this (abs) for "reproduced".
+REPRODUCE_TOL = 1e-9
+REPLAY_RECORD = 'auv_dive_replay'
+
+#: role -> (package, executable), as in launcher.NODES
+NODE_OF = {'observer': ('auv_dive_observer', 'observer_node'), 'mpc': ('auv_dive_mpc', 'mpc_node')}
+
+
+@dataclass
+class ReplayPlan:
+    """What a re-run publishes and waits for, read from the source bag."""
+
+    bag: str
+    rerun: str
+    scenario: Scenario
+    scenario_from_bag: bool
+    steps: List[int]                                  # sample indices k, in order
+    inputs: Dict[str, Dict[int, bytes]]               # topic -> k -> recorded CDR
+    references: List[Tuple[int, bytes]]               # (k, CDR) of /auv/reference, in order
+    passthrough: Dict[str, Dict[int, bytes]]          # copied into the output bag
+    recorded: Dict[str, Dict[int, object]]            # recorded outputs, decoded (for the diff)
+    source_truncated: bool
+    awaited: Tuple[str, ...]
+    outputs: Tuple[str, ...]
+    roles: Tuple[str, ...]
+    skipped_tail: int = 0                             # samples after the first incomplete one
+    notes: List[str] = field(default_factory=list)
+
+
+def _input_topics(rerun: str, sc: Scenario) -> Tuple[str, ...]:
+    y_topic = C.GROUND_TRUTH if sc.observer == 'truth' else C.MEASUREMENT
+    return {'observer': (y_topic, C.ELEVATOR_CMD), 'controller': (C.STATE_ESTIMATE,),
+            'both': (y_topic,)}[rerun]
+
+
+def _stamp_ns(topic: str, msg) -> int:
+    from auv_dive_msgs_py import convert as cv
+    if topic == C.CLOCK:
+        return cv.clock_to_ns(msg)
+    return cv.header_ns(msg)
+
+
+def load_plan(bag: str, rerun: str) -> ReplayPlan:
+    """Check the bag and collect what a re-run needs; BadInput (one line) if it cannot be done."""
+    ensure_ros_env()
+    from auv_dive_msgs_py import bag as B
+    from rclpy.serialization import deserialize_message
+
+    from .bagio import check_topic_types, scenario_from_summary
+
+    if rerun not in RERUN_MODES[:3]:
+        raise BadInput(f"unknown --rerun {rerun!r} (choose from {', '.join(RERUN_MODES)})")
+    if not os.path.exists(bag):
+        raise BadInput(f'no such bag: {bag}')
+    summary = B.bag_summary(bag)
+    sc, note = scenario_from_summary(summary)
+    notes = []
+    from_bag = sc is not None
+    if sc is None:
+        notes.append(f'{note}: the fresh nodes get the default parameters')
+        sc = Scenario()
+    elif note:
+        notes.append(note)
+    have = {t for t, v in summary['topics'].items() if v.get('count', 0) > 0}
+    need = _input_topics(rerun, sc)
+    missing = [t for t in need if t not in have]
+    if missing:
+        if not have & set(C.TOPICS):
+            found = ', '.join(f"{t} ({summary['topics'][t]['type']})" for t in sorted(summary['topics'])) or 'no messages'
+            raise BadInput(f"bag {bag} is not an auv-dive bag: it lacks {', '.join(missing)} "
+                           f"needed by --rerun {rerun} (it holds {found})")
+        raise BadInput(f"bag {bag} lacks {', '.join(missing)} needed by --rerun {rerun}")
+    check_topic_types(summary, [t for t in C.TOPICS if t in have], bag)
+
+    roles = {'observer': ('observer',), 'controller': ('mpc',), 'both': ('observer', 'mpc')}[rerun]
+    awaited = {'observer': (C.STATE_ESTIMATE,), 'controller': (C.ELEVATOR_CMD,),
+               'both': (C.STATE_ESTIMATE, C.ELEVATOR_CMD)}[rerun]
+    outputs = awaited + tuple(d for r, d in (('observer', C.OBSERVER_DIAGNOSTICS),
+                                             ('mpc', C.MPC_DIAGNOSTICS)) if r in roles)
+    wanted = set(need) | {C.REFERENCE, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH} | set(awaited)
+    Ts_ns = sc.Ts_ns
+    by_topic: Dict[str, Dict[int, bytes]] = {t: {} for t in wanted}
+    classes = {t: C.type_class(C.topic_type(t)) for t in wanted}
+    refs: List[Tuple[int, bytes]] = []
+    for topic, _type, _lt, _pt, data in B.read_bag(bag, topics=sorted(wanted & have)):
+        msg = deserialize_message(data, classes[topic])
+        k = C.sample_index(_stamp_ns(topic, msg), Ts_ns)
+        if topic == C.REFERENCE:
+            refs.append((k, data))
+        else:
+            by_topic[topic].setdefault(k, data)   # first copy of a stamp
+    refs.sort(key=lambda e: e[0])
+    primary = need[0]
+    ks = sorted(by_topic[primary])
+    # A re-run is deterministic only while every input of a step is there:
+    # stop at the first sample whose inputs are incomplete (a bag cut short).
+    steps: List[int] = []
+    for i, k in enumerate(ks):
+        if i and k != ks[i - 1] + 1:
+            break
+        if rerun == 'observer' and i and (k - 1) not in by_topic[C.ELEVATOR_CMD]:
+            break
+        steps.append(k)
+    if not steps:
+        raise BadInput(f'bag {bag} holds no complete sample of {primary}')
+    skipped = len(ks) - len(steps)
+    if summary.get('truncated'):
+        notes.append('the source bag was cut short (no metadata.yaml or no MCAP summary): '
+                     'replaying its complete chunks')
+    if skipped:
+        notes.append(f'stopped at t = {steps[-1] * sc.Ts:.2f} s: the next {skipped} sample(s) lack an input')
+    from auv_dive_msgs_py import convert as cv
+    recorded: Dict[str, Dict[int, object]] = {}
+    for t in awaited:
+        dec = {}
+        for k, data in by_topic[t].items():
+            msg = deserialize_message(data, classes[t])
+            dec[k] = cv.odometry_to_x(msg)[1] if t == C.STATE_ESTIMATE else cv.elevator_to_delta(msg)[1]
+        recorded[t] = dec
+    inputs = {t: by_topic[t] for t in need}
+    passthrough = {t: by_topic[t] for t in (C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH)
+                   if t not in need and by_topic[t]}
+    return ReplayPlan(bag=bag, rerun=rerun, scenario=sc, scenario_from_bag=from_bag, steps=steps,
+                      inputs=inputs, references=refs, passthrough=passthrough, recorded=recorded,
+                      source_truncated=bool(summary.get('truncated')), awaited=awaited, outputs=outputs,
+                      roles=roles, skipped_tail=skipped, notes=notes)
+
+
+# --- the player node (created in this process) ---------------------------------------
+class _Player:
+    """Publishers for the inputs, raw subscriptions for the fresh nodes' outputs."""
+
+    def __init__(self, plan: ReplayPlan, writer, context):
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.serialization import deserialize_message
+
+        self.plan = plan
+        self.writer = writer
+        self._deser = deserialize_message
+        self.node = Node('replay', context=context, start_parameter_services=False)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(self.node)
+        q = C.qos_profile
+        pub_topics = [C.CLOCK, *plan.inputs]
+        if plan.rerun != 'observer':
+            pub_topics.append(C.REFERENCE)
+        self.pubs = {t: self.node.create_publisher(C.type_class(C.topic_type(t)), t, q(t)) for t in pub_topics}
+        self.subs = {}
+        self.got: Dict[str, Dict[int, bytes]] = {t: {} for t in plan.outputs}
+        self.classes = {t: C.type_class(C.topic_type(t)) for t in plan.outputs}
+        for t in plan.outputs:
+            # deep reader queue, as the recorder: nothing is lost while a chunk is written
+            deep = replace(C.qos_spec(t), depth=max(C.qos_spec(t).depth, 1000))
+            self.subs[t] = self.node.create_subscription(self.classes[t], t, self._cb(t), q(deep), raw=True)
+        self.sim_ns = 0
+
+    def _cb(self, topic):
+        def on_msg(data, info):
+            k = C.sample_index(_stamp_ns(topic, self._deser(data, self.classes[topic])), self.plan.scenario.Ts_ns)
+            if k in self.got[topic]:
+                return  # an answer to a retransmission: the same bytes again
+            self.got[topic][k] = data
+            src = info.get('source_timestamp') if isinstance(info, dict) else None
+            self.writer.write(topic, data, self.sim_ns, src if src else self.sim_ns)
+        return on_msg
+
+    def missing(self) -> List[str]:
+        """What the ready condition still waits for (empty = the fresh nodes are matched)."""
+        need = []
+        for t, pub in self.pubs.items():
+            if t != C.CLOCK and pub.get_subscription_count() < 1:
+                need.append(f'a subscriber on {t}')
+        for t, sub in self.subs.items():
+            if sub.get_publisher_count() < 1:
+                need.append(f'a publisher on {t}')
+        if self.plan.rerun == 'both':
+            # the fresh MPC must hear the fresh observer and vice versa
+            for t in (C.STATE_ESTIMATE, C.ELEVATOR_CMD):
+                if self.node.count_subscribers(t) < 2:
+                    need.append(f'the fresh nodes subscribed to {t}')
+        return need
+
+    def publish(self, topic: str, data: bytes, t_ns: int, record: bool = True) -> None:
+        self.pubs[topic].publish(data)
+        if record:
+            self.writer.write(topic, data, t_ns, t_ns)
+
+    def spin(self, timeout: float) -> None:
+        self.ex.spin_once(timeout_sec=timeout)
+
+    def close(self) -> None:
+        try:
+            self.ex.shutdown(timeout_sec=0)
+        finally:
+            self.node.destroy_node()
+
+
+def _check_procs(procs: Dict[str, subprocess.Popen], logs: Dict[str, str]) -> None:
+    from .launcher import _bad_input_line, _log_tail
+    for role, p in procs.items():
+        rc = p.poll()
+        if rc is None:
+            continue
+        exe = NODE_OF[role][1]
+        line = _bad_input_line(logs[role], exe) if rc == 2 else None
+        if line:
+            raise BadInput(line)
+        raise RuntimeError(f'{exe} exited with {rc} during the replay (log {logs[role]}):\n{_log_tail(logs[role])}')
+
+
+def _max_diff(fresh: Dict[int, bytes], recorded: Dict[int, object], topic: str, cls, deser) -> Optional[float]:
+    from auv_dive_msgs_py import convert as cv
+    diffs = []
+    for k, data in fresh.items():
+        if k not in recorded:
+            continue
+        msg = deser(data, cls)
+        v = cv.odometry_to_x(msg)[1] if topic == C.STATE_ESTIMATE else cv.elevator_to_delta(msg)[1]
+        diffs.append(float(np.max(np.abs(np.asarray(v, float) - np.asarray(recorded[k], float)))))
+    return max(diffs) if diffs else None
+
+
+def run_replay(bag: str, rerun: str, out: Optional[str] = None, rate: Optional[float] = None,
+               timeout_s: Optional[float] = None, delay_s: float = 1.0, retry_s: float = 1.0,
+               step_timeout_s: float = 10.0, ready_timeout_s: float = 60.0, grace_s: float = 5.0,
+               progress=None) -> dict:
+    """Re-run node(s) on a bag's inputs (rerun observer|controller|both) into ``out``, or play it (none).
+
+    ``rate``: play speed (x real time) for rerun none (default 1); for a
+    re-run an optional cap on the lockstep pace (default: as fast as the
+    nodes answer).  Returns the summary also written to ``out/replay.json``.
+    Raises BadInput (bad bag/options: one line) or RuntimeError (a node
+    failed, the graph did not come up, a step timed out).
+    """
+    if rerun not in RERUN_MODES:
+        raise BadInput(f"unknown --rerun {rerun!r} (choose from {', '.join(RERUN_MODES)})")
+    if rate is not None and not (np.isfinite(rate) and rate > 0):
+        raise BadInput(f'--rate must be a positive number, got {rate!r}')
+    if delay_s is None or not (np.isfinite(delay_s) and delay_s >= 0):
+        raise BadInput(f'--delay must be >= 0, got {delay_s!r}')
+    if rerun == 'none':
+        return play_bag(bag, rate=1.0 if rate is None else rate, delay_s=delay_s, out=out)
+    if not out:
+        raise BadInput(f'--rerun {rerun} records what the fresh nodes publish: give --out DIR')
+    plan = load_plan(bag, rerun)
+    return _rerun(plan, out, rate=rate, timeout_s=timeout_s, retry_s=retry_s,
+                  step_timeout_s=step_timeout_s, ready_timeout_s=ready_timeout_s, grace_s=grace_s,
+                  progress=progress)
+
+
+def _rerun(plan: ReplayPlan, out: str, rate, timeout_s, retry_s, step_timeout_s, ready_timeout_s,
+           grace_s, progress) -> dict:
+    ensure_ros_env()
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.signals import SignalHandlerOptions
+
+    from auv_dive_msgs_py.bag import BagWriter
+    from auv_dive_msgs_py.convert import clock_msg
+    from rclpy.serialization import serialize_message
+
+    from .bagio import SCENARIO_RECORD
+    from .launcher import _stop, write_params
+    from .ros2_shim import ShimError, run_command
+    from .session import write_json_atomic
+
+    out = os.path.abspath(out)
+    final_bag = os.path.join(out, 'bag')
+    if os.path.exists(final_bag):
+        raise BadInput(f'{final_bag} exists: choose another --out')
+    os.makedirs(out, exist_ok=True)
+    staging = os.path.join(out, '.partial')
+    shutil.rmtree(staging, ignore_errors=True)
+    os.makedirs(staging)
+    tmp_bag = os.path.join(staging, 'bag')
+    log_dir = os.path.join(out, 'logs')
+    os.makedirs(log_dir, exist_ok=True)
+    sc = plan.scenario
+    params = write_params(os.path.join(out, 'params.yaml'), sc, 'lockstep')
+    base = dict(os.environ)
+    base.setdefault('OPENBLAS_NUM_THREADS', '1')
+    base['PYTHONUNBUFFERED'] = '1'
+    # The observer waits for u(k-1) at most u_wait_s before using the last command
+    # (a sim that gave up on the MPC); in a replay u(k-1) always comes, so let it
+    # wait as long as a step may take: a loaded machine must not change the numbers.
+    extra = {'observer': ['-p', f'u_wait_s:={step_timeout_s:g}'], 'mpc': []}
+    cmds = {}
+    for role in plan.roles:
+        pkg, exe = NODE_OF[role]
+        try:
+            cmds[role] = run_command(pkg, exe, ['--ros-args', '--params-file', params,
+                                                '-p', 'use_sim_time:=true', *extra[role]], base)
+        except ShimError as e:
+            raise RuntimeError(f'cannot start {pkg} {exe}: {e} (run `make build`)') from None
+    logs = {role: os.path.join(log_dir, f'{role}.log') for role in plan.roles}
+
+    writer = BagWriter(tmp_bag)
+    writer.add_metadata(SCENARIO_RECORD, {'scenario': json.dumps(sc.to_dict())})
+    writer.add_metadata(REPLAY_RECORD, {'source': os.path.abspath(plan.bag), 'rerun': plan.rerun,
+                                        'steps': str(len(plan.steps))})
+    for t in (C.CLOCK, *plan.inputs, *([C.REFERENCE] if plan.rerun != 'observer' and plan.references else []),
+              *plan.outputs, *plan.passthrough):
+        writer.add_topic(t)
+
+    procs: Dict[str, subprocess.Popen] = {}
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    player = None
+    prev_term = None
+    if threading.current_thread() is threading.main_thread():
+        def _on_term(signum, frame):
+            raise KeyboardInterrupt
+        prev_term = signal.signal(signal.SIGTERM, _on_term)
+    t_start = time.monotonic()
+    deadline = t_start + (timeout_s if timeout_s is not None else 90.0 + len(plan.steps) / 20.0)
+    retries = 0
+    ok = False
+    try:
+        player = _Player(plan, writer, ctx)
+        for role, (argv, env) in cmds.items():
+            with open(logs[role], 'w', encoding='utf-8') as log:
+                procs[role] = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                               stdin=subprocess.DEVNULL, start_new_session=True)
+        Ts_ns = sc.Ts_ns
+        refs = list(plan.references) if plan.rerun != 'observer' else []
+        # The first setpoint is latched: publish it now, matched nodes get it on discovery.
+        ri = 0
+        if refs and refs[0][0] <= plan.steps[0]:
+            player.publish(C.REFERENCE, refs[0][1], 0)
+            ri = 1
+        # 1. ready: the fresh nodes are matched with the player (and with each other)
+        t_ready = time.monotonic() + ready_timeout_s
+        while True:
+            need = player.missing()
+            if not need:
+                break
+            _check_procs(procs, logs)
+            if time.monotonic() > min(t_ready, deadline):
+                raise RuntimeError(f"fresh node(s) not ready after {time.monotonic() - t_start:.0f} s: "
+                                   f"waiting for {'; '.join(need)} (logs in {log_dir})")
+            player.spin(0.05)
+        if refs:
+            player.pubs[C.REFERENCE].wait_for_all_acked(Duration(seconds=5.0))
+        t_settle = time.monotonic() + 0.5   # for the fresh nodes' own endpoints to match (as sim_node)
+        while time.monotonic() < t_settle:
+            player.spin(0.05)
+        t_loop = time.monotonic()
+        # 2. lockstep
+        for i, k in enumerate(plan.steps):
+            t_ns = k * Ts_ns
+            if rate is not None:
+                due = t_loop + (k - plan.steps[0]) * sc.Ts / rate
+                while time.monotonic() < due:
+                    player.spin(min(0.05, max(0.0, due - time.monotonic())))
+            player.sim_ns = t_ns
+            player.publish(C.CLOCK, serialize_message(clock_msg(t_ns)), t_ns)
+            while ri < len(refs) and refs[ri][0] <= k:
+                player.publish(C.REFERENCE, refs[ri][1], t_ns)
+                ri += 1
+            step_inputs = []
+            if plan.rerun == 'observer':
+                if i and (k - 1) in plan.inputs[C.ELEVATOR_CMD]:
+                    # u(k-1) is a recorded input here, logged at t_k like the y(k) it goes with
+                    step_inputs.append((C.ELEVATOR_CMD, plan.inputs[C.ELEVATOR_CMD][k - 1]))
+                y_topic = next(t for t in plan.inputs if t != C.ELEVATOR_CMD)
+                step_inputs.append((y_topic, plan.inputs[y_topic][k]))
+            else:
+                t_in = next(iter(plan.inputs))
+                step_inputs.append((t_in, plan.inputs[t_in][k]))
+            for topic, data in step_inputs:
+                player.publish(topic, data, t_ns)
+            for topic, by_k in plan.passthrough.items():
+                if k in by_k:
+                    writer.write(topic, by_k[k], t_ns, t_ns)
+            now = time.monotonic()
+            t_retry, t_fail = now + retry_s, now + step_timeout_s
+            while any(k not in player.got[t] for t in plan.awaited):
+                player.spin(0.05)
+                now = time.monotonic()
+                if now > t_retry:
+                    _check_procs(procs, logs)
+                    # Re-send only what was lost: a sample every reader acknowledged is in
+                    # the fresh node's queue already, and a second copy of a y(k) the
+                    # observer still holds (waiting for u(k-1)) would be buffered twice.
+                    for topic, data in step_inputs:
+                        if not player.pubs[topic].wait_for_all_acked(Duration(seconds=0)):
+                            retries += 1
+                            player.publish(topic, data, t_ns, record=False)
+                    t_retry = now + retry_s
+                if now > t_fail or now > deadline:
+                    late = [t for t in plan.awaited if k not in player.got[t]]
+                    raise RuntimeError(f"no {', '.join(late)} for t = {t_ns / 1e9:.3f} s within "
+                                       f"{step_timeout_s:g} s (logs in {log_dir})")
+            if progress is not None and i % 500 == 0:
+                progress(i, len(plan.steps))
+        wall = time.monotonic() - t_loop
+        if plan.rerun == 'observer' and plan.steps[-1] in plan.inputs[C.ELEVATOR_CMD]:
+            # the recorded u(K-1) answers the last sample: record it so the bag is whole
+            writer.write(C.ELEVATOR_CMD, plan.inputs[C.ELEVATOR_CMD][plan.steps[-1]], t_ns, t_ns)
+        # 3. the diagnostics of the last steps (published right after the outputs)
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end and any(len(player.got[t]) < len(plan.steps)
+                                                for t in plan.outputs):
+            player.spin(0.05)
+        ok = True
+    finally:
+        _stop(procs, list(procs), grace_s)
+        if player is not None:
+            player.close()
+        try:
+            rclpy.try_shutdown(context=ctx)
+        except Exception:  # pragma: no cover - best effort
+            pass
+        writer.close()
+        if prev_term is not None:
+            signal.signal(signal.SIGTERM, prev_term)
+        if not ok:
+            shutil.rmtree(staging, ignore_errors=True)
+    os.replace(tmp_bag, final_bag)
+    shutil.rmtree(staging, ignore_errors=True)
+    from rclpy.serialization import deserialize_message
+    diffs = {t: _max_diff(player.got[t], plan.recorded.get(t, {}), t, player.classes[t], deserialize_message)
+             for t in plan.awaited}
+    known = [d for d in diffs.values() if d is not None]
+    n = len(plan.steps)
+    faults = _node_faults(player, deserialize_message)
+    summary = {
+        'source': os.path.abspath(plan.bag), 'rerun': plan.rerun, 'bag': final_bag,
+        'scenario': sc.to_dict(), 'scenario_from_bag': plan.scenario_from_bag,
+        'notes': plan.notes, 'source_truncated': plan.source_truncated,
+        'steps': n, 'first_t_s': plan.steps[0] * sc.Ts, 'skipped_tail': plan.skipped_tail,
+        'wall_s': wall, 'steps_per_s': n / wall if wall > 0 else None, 'retries': retries,
+        'rate': rate,
+        'counts': {t: len(v) for t, v in player.got.items()},
+        'node_faults': faults,
+        'max_abs_diff': diffs, 'tolerance': REPRODUCE_TOL,
+        'reproduced': bool(known) and all(d <= REPRODUCE_TOL for d in known)
+        and all(len(plan.recorded.get(t, {})) > 0 for t in plan.awaited),
+        'returncodes': {r: p.returncode for r, p in procs.items()},
+        'logs': logs, 'params_file': params,
+    }
+    write_json_atomic(os.path.join(out, 'replay.json'), summary)
+    return summary
+
+
+def _node_faults(player, deser) -> dict:
+    """{diagnostics topic: {'count', 'first': [(t_s, message), ...]}} of the non-OK statuses the fresh nodes sent."""
+    from auv_dive_msgs_py import convert as cv
+    out = {}
+    for t in (C.OBSERVER_DIAGNOSTICS, C.MPC_DIAGNOSTICS):
+        if t not in player.got:
+            continue
+        bad = []
+        for k in sorted(player.got[t]):
+            d = cv.diagnostics_to_dict(deser(player.got[t][k], player.classes[t]))
+            if d.get('level', 0) != cv.OK:
+                bad.append((k * player.plan.scenario.Ts, d.get('message', '')))
+        out[t] = {'count': len(bad), 'first': bad[:5]}
+    return out
+
+
+# --- play (rerun none) -------------------------------------------------------------
+def play_bag(bag: str, rate: float = 1.0, delay_s: float = 1.0, out: Optional[str] = None) -> dict:
+    """Publish every recorded topic of a known type at ``rate`` x real time, in log-time order."""
+    ensure_ros_env()
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+
+    from auv_dive_msgs_py import bag as B
+
+    if not os.path.exists(bag):
+        raise BadInput(f'no such bag: {bag}')
+    summary = B.bag_summary(bag)
+    topics = {t: v['type'] for t, v in summary['topics'].items() if v.get('count', 0) > 0}
+    if not topics:
+        raise BadInput(f'bag {bag} holds no message to play')
+    classes, skipped = {}, []
+    for t, typ in topics.items():
+        try:
+            classes[t] = C.type_class(typ)
+        except BadInput:
+            skipped.append(f'{t} ({typ})')
+    if not classes:
+        raise BadInput(f"bag {bag}: no topic of an installed message type ({', '.join(skipped)})")
+    if out:
+        out = os.path.abspath(out)
+        os.makedirs(out, exist_ok=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    count = 0
+    lag = []
+    try:
+        node = Node('replay_play', context=ctx, start_parameter_services=False)
+        pubs = {}
+        for t, cls in classes.items():
+            qos = C.qos_profile(t) if t in C.TOPICS else C.qos_profile(C.LOCKSTEP_QOS)
+            pubs[t] = node.create_publisher(cls, t, qos)
+        time.sleep(delay_s)  # discovery: ros2 bag play --delay
+        t0 = time.monotonic()
+        start = None
+        for topic, _type, log_ns, _pub_ns, data in B.read_bag(bag, topics=sorted(classes)):
+            start = log_ns if start is None else start
+            due = t0 + (log_ns - start) / 1e9 / rate
+            rem = due - time.monotonic()
+            if rem > 0:
+                time.sleep(rem)
+            else:
+                lag.append(-rem)
+            pubs[topic].publish(data)
+            count += 1
+        wall = time.monotonic() - t0
+        for p in pubs.values():
+            p.wait_for_all_acked(Duration(seconds=5.0))
+    finally:
+        if node is not None:
+            node.destroy_node()
+        try:
+            rclpy.try_shutdown(context=ctx)
+        except Exception:  # pragma: no cover
+            pass
+    dur = (summary['duration_ns'] or 0) / 1e9
+    res = {'source': os.path.abspath(bag), 'rerun': 'none', 'rate': rate, 'messages': count,
+           'topics': sorted(classes), 'skipped_topics': skipped, 'bag_duration_s': dur,
+           'wall_s': wall, 'expected_wall_s': dur / rate,
+           'late_ms_max': max(lag) * 1e3 if lag else 0.0, 'source_truncated': bool(summary.get('truncated'))}
+    if out:
+        from .session import write_json_atomic
+        write_json_atomic(os.path.join(out, 'replay.json'), res)
+    return res

@@ -1,0 +1,142 @@
+"""Smoke test of the benchmark: run_bench(quick=True) produces every entry.
+
+No timing thresholds here (timing belongs in the benchmark, not in pass/fail
+tests): only that the numbers exist, are finite and positive, that each goal
+has a {target, measured, met} entry, and that the figures and the markdown
+are written.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+
+import pytest
+
+from conftest import isolated_env
+
+
+def _positive(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    from auv_dive_sim.bench import run_bench
+
+    out = tmp_path_factory.mktemp("bench")
+    # The graph runs in the test session's DDS domain, on localhost only.
+    env = isolated_env()
+    saved = {k: os.environ.get(k) for k in ("AUV_DIVE_BENCH_DOMAIN", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+    os.environ["AUV_DIVE_BENCH_DOMAIN"] = env["ROS_DOMAIN_ID"]
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    # Whatever reaches file descriptor 1 would corrupt `auv-dive bench --json`.
+    stdout_file = out / "stdout.txt"
+    sys.stdout.flush()
+    saved_fd = os.dup(1)
+    try:
+        with open(stdout_file, "w") as f:
+            os.dup2(f.fileno(), 1)
+            try:
+                result = run_bench(quick=True, out_dir=str(out))
+            finally:
+                sys.stdout.flush()
+                os.dup2(saved_fd, 1)
+                os.close(saved_fd)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return result, out
+
+
+def test_nothing_printed_to_stdout(bench):
+    _, out = bench
+    assert (out / "stdout.txt").read_text() == ""
+
+
+def test_core_entries_are_finite_and_positive(bench):
+    r, _ = bench
+    assert r["quick"] is True
+    for key in ("median", "p99"):
+        assert _positive(r["mpc_nmol_step_us"][key]), r["mpc_nmol_step_us"]
+    assert r["mpc_nmol_step_us"]["p99"] >= r["mpc_nmol_step_us"]["median"]
+    assert _positive(r["mpc_nmol_step_us"]["build_qp_us"]["median"])
+    # the replay reproduces the recorded run's commands (same states, same u(k-1))
+    assert r["mpc_nmol_step_us"]["replay_max_abs_diff_rad"] < 1e-9
+    for kind in ("nroo", "foo"):
+        assert _positive(r["observer_step_us"][kind]["median"]), r["observer_step_us"][kind]
+    assert _positive(r["inprocess_steps_per_s"]["median"])
+    wr = r["inprocess_steps_per_s"]["with_recording"]
+    assert "skipped" in wr or _positive(wr["median"])
+
+
+def test_qp_solvers_agree_on_the_same_instances(bench):
+    r, _ = bench
+    q = r["qp_us"]
+    assert q["instances"] > 0 and q["variables"] >= 1
+    for name in ("hildreth_warm", "hildreth_cold", "daqp", "daqp_wrapper", "osqp", "clarabel"):
+        s = q["solvers"][name]
+        assert "skipped" not in s, (name, s)
+        assert _positive(s["median"]) and _positive(s["p99"]), (name, s)
+    # exact solvers and the interior-point one reach DAQP's minimiser (feasible instances)
+    assert q["solvers"]["daqp"]["max_abs_du_vs_daqp"] < 1e-9
+    assert q["solvers"]["clarabel"]["max_abs_du_vs_daqp"] < 1e-4
+
+
+def test_nmpc_and_graph_entries_are_numbers_or_skipped(bench):
+    r, _ = bench
+    nm = r["nmpc_step_us"]
+    assert "skipped" in nm or (_positive(nm["median"]) and _positive(nm["ratio_to_mpc_nmol"]))
+    lock = r["lockstep_steps_per_s"]
+    assert "skipped" in lock or _positive(lock["median"]), lock
+    rt = r["realtime"]
+    if "skipped" not in rt:
+        assert 0.0 <= rt["deadline_miss_fraction"] <= 1.0
+        assert rt["deadlines_checked"] > 0
+        assert math.isfinite(rt["period_jitter_p99_ms"]) and rt["period_jitter_p99_ms"] >= 0
+    assert r["dds"]["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+
+
+def test_scaling_covers_np_and_nu(bench):
+    r, _ = bench
+    sc = r["mpc_scaling"]
+    for axis in ("Np", "Nu"):
+        rows = [row for row in sc[axis] if "median" in row]
+        assert len(rows) >= 2, sc[axis]
+        assert all(_positive(row["median"]) for row in rows)
+
+
+def test_targets_and_blas_pinning_are_reported(bench):
+    r, _ = bench
+    t = r["targets"]
+    for name in ("mpc_nmol_step_median_us", "mpc_nmol_step_p99_us", "nmpc_over_mpc_nmol",
+                 "nroo_step_median_us", "foo_step_median_us", "inprocess_steps_per_s",
+                 "lockstep_steps_per_s", "realtime_deadline_miss_fraction"):
+        e = t[name]
+        assert {"target", "measured", "met"} <= set(e), e
+        assert e["met"] in (True, False, None)
+        assert (e["measured"] is None) == (e["met"] is None)
+    assert t["mpc_nmol_step_median_us"]["measured"] is not None
+    env = r["environment"]
+    assert "1 thread" in env["blas_pinned"]
+    assert env["threadpools"] and all(p["num_threads"] == 1 for p in env["threadpools"])
+
+
+def test_files_written(bench):
+    from auv_dive_sim.bench import bench_table_markdown
+
+    r, out = bench
+    fig = out / "figures" / "bench_mpc_scaling.png"
+    assert fig.is_file() and fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "figures" / "bench_step_times.png").is_file()
+    on_disk = json.loads((out / "bench.json").read_text())
+    assert on_disk["targets"].keys() == r["targets"].keys()
+    table = bench_table_markdown(r)
+    assert table.startswith("| Quantity | Measured | Target | Met | Peers")
+    assert "MPC-NMOL step, median" in table and "acados" in table
+    assert "| Quantity" in (out / "bench.md").read_text()
+    json.dumps(r)  # the CLI prints it as JSON
