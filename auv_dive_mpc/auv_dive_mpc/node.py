@@ -84,6 +84,7 @@ class MpcNode(Node):
         self.last_t = None        # stamp of the last estimate answered
         self.coast_since = None   # stamp of the first of a run of uncorrected estimates
         self.sim_held = None      # the command the sim last said it holds (rad)
+        self.t_start = time.monotonic()
 
     def _on_sim_diag(self, msg):
         try:
@@ -127,6 +128,11 @@ class MpcNode(Node):
         xhat = np.array([v.linear.z, v.angular.y, p.position.z, theta], float)
         uncorrected = msg.pose.covariance[14] >= 0.5 * cv.UNOBSERVED_VARIANCE  # [z, z] entry
         notes, faults = [], []
+        if (self.last_t is None and t_ns > 0 and self.sim_held is None and self.mode == 'lockstep'
+                and self.expect_subscribers > 0 and time.monotonic() < self.t_start + 2.0):
+            # Joined a running lockstep graph without knowing the command the plant
+            # holds: let the sim retransmit (its retry status carries 'held') first.
+            return
         if self.last_t is None and t_ns > 0:
             faults.append('restart')
             if self.sim_held is not None:
@@ -199,7 +205,7 @@ class MpcNode(Node):
         from rclpy.executors import SingleThreadedExecutor
         self.ex = ex = SingleThreadedExecutor()
         ex.add_node(self)
-        if self.expect_subscribers > 0:
+        if self.expect_subscribers > 0 and self.mode == 'lockstep':
             missing = nc.wait_matched([self.pub, self.diag], self.expect_subscribers, 30.0, stop)
             if missing:
                 print(f'{self.get_name()}: answering although not matched yet: ' + ', '.join(

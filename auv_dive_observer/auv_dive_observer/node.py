@@ -309,7 +309,7 @@ class ObserverNode(Node):
         from rclpy.executors import SingleThreadedExecutor
         self.ex = ex = SingleThreadedExecutor()
         ex.add_node(self)
-        if self.expect_subscribers > 0:
+        if self.expect_subscribers > 0 and self.mode == 'lockstep':
             missing = nc.wait_matched([self.pub, self.diag], self.expect_subscribers, 30.0, stop)
             if missing:
                 print(f'{self.get_name()}: answering although not matched yet: ' + ', '.join(

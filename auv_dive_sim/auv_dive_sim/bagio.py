@@ -162,7 +162,10 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
         if topic == C.GROUND_TRUTH or topic == C.STATE_ESTIMATE:
             t_ns, v = cv.odometry_to_x(msg)
         elif topic == C.MEASUREMENT:
-            t_ns, v = cv.measurement_to_y(msg)
+            try:
+                t_ns, v = cv.measurement_to_y(msg)
+            except BadInput:  # an injected or failed sensor: NaN pitch quaternion
+                t_ns, v = cv.header_ns(msg), np.array([msg.pose.pose.position.z, np.nan])
         elif topic == C.ELEVATOR_CMD:
             t_ns, v = cv.elevator_to_delta(msg)
         elif topic == C.WAVE_WRENCH:

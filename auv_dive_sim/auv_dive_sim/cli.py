@@ -118,7 +118,8 @@ def cmd_launch(args) -> int:
     from auv_dive_msgs_py.node_common import as_float, check_mode
 
     from .faults import FaultSchedule
-    from .launcher import CMD_TIMEOUT_S, check_out_dir, run_session
+    from .launcher import CMD_TIMEOUT_S, check_out_dir
+    from .session import run_graph_session
 
     check_mode(args.mode)
     faults = FaultSchedule.parse(args.inject or [], duration=sc.duration)
@@ -127,7 +128,7 @@ def cmd_launch(args) -> int:
     cmd_timeout = as_float("--cmd-timeout", CMD_TIMEOUT_S if args.cmd_timeout is None else args.cmd_timeout,
                            positive=True)
     out = check_out_dir(_check_out(args.out))
-    metrics = run_session(sc, out, mode=args.mode, figures=not args.no_figures, timeout_s=args.timeout,
+    metrics = run_graph_session(sc, out, mode=args.mode, figures=not args.no_figures, timeout_s=args.timeout,
                           faults=faults, cmd_timeout_s=cmd_timeout)
     if not args.quiet:
         d = metrics["depth"]

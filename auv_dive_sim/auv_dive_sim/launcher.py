@@ -291,57 +291,6 @@ def _new_inject_lines(path: str, pos: int):
     return pos + end, specs
 
 
-class _nan_measurements_readable:
-    """Let bagio.log_from_bag read an injected nan-measurement (a NaN pitch quaternion,
-    which convert.measurement_to_y rejects) as y = [nan, nan].  Only needed until
-    log_from_bag decodes such samples itself (reported to the lead)."""
-
-    def __enter__(self):
-        from auv_dive_msgs_py import convert as cv
-
-        self._orig = orig = cv.measurement_to_y
-
-        def tolerant(msg):
-            try:
-                return orig(msg)
-            except BadInput:
-                import math
-                return cv.header_ns(msg), __import__('numpy').array([msg.pose.pose.position.z, math.nan])
-
-        cv.measurement_to_y = tolerant
-        return self
-
-    def __exit__(self, *exc):
-        from auv_dive_msgs_py import convert as cv
-
-        cv.measurement_to_y = self._orig
-        return False
-
-
-def run_session(sc: Scenario, out: str, mode: str = 'lockstep', figures: bool = True,
-                timeout_s: Optional[float] = None, faults=None,
-                cmd_timeout_s: float = CMD_TIMEOUT_S) -> dict:
-    """`auv-dive launch`: session.run_graph_session plus fault injection (metrics['faults'])."""
-    from .bagio import log_from_bag
-    from .metrics import compute_metrics
-    from .session import rate_limit_of, write_json_atomic
-
-    summary = run_graph(sc, out, mode=mode, timeout_s=timeout_s, faults=faults, cmd_timeout_s=cmd_timeout_s)
-    with _nan_measurements_readable():
-        log = log_from_bag(os.path.join(out, 'bag'), scenario=sc)
-    metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(sc))
-    metrics['graph'] = {'mode': mode, 'wall_s': summary.get('wall_s'), 'topics': summary.get('topics')}
-    if summary.get('faults'):
-        metrics['faults'] = {'injected': summary['faults'], 'kills': summary['kills'],
-                             'sim_timeouts': summary.get('sim', {}).get('timeouts')}
-    write_json_atomic(os.path.join(out, 'metrics.json'), metrics)
-    if figures:
-        from .figures import plot_run
-
-        plot_run(log, out)
-    return metrics
-
-
 def _bag_facts(bag: str) -> dict:
     """Per-topic counts and the sim's final status, read back from the bag."""
     from auv_dive_msgs_py import bag as B

@@ -45,6 +45,7 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 
 from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
+from auv_dive_msgs_py.bag import canonical_cdr  # noqa: E402
 
 NODE_PARAMS = {'bag': 'none', 'stop_on_complete': True, 'complete_grace_s': 10.0, 'min_free_mb': -1.0}
 SCENARIO_RECORD = 'auv_dive_scenario'  # = bagio.SCENARIO_RECORD
@@ -69,7 +70,9 @@ class RecorderNode(Node):
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
         self.write_error = None
         from auv_dive_msgs_py.bag import BagWriter
-        self.writer = BagWriter(bag)   # BadInput for an unwritable / occupied location
+        # Messages are canonicalised here (before the retransmission check), so the
+        # writer need not do it again.  BadInput for an unwritable / occupied location.
+        self.writer = BagWriter(bag, canonicalize=False)
         try:
             check_free_space(bag, min_free)
         except nc.BadInput:
@@ -81,6 +84,7 @@ class RecorderNode(Node):
         if hasattr(self.writer, 'add_metadata'):
             self.writer.add_metadata(SCENARIO_RECORD, meta)
         self.last = {}
+        self.types = {t: spec.type for t, spec in C.TOPICS.items()}
         self.counts = {t: 0 for t in C.TOPICS}
         self.sim_ns = 0
         self.expect = None
@@ -105,6 +109,13 @@ class RecorderNode(Node):
             return
         if topic == C.CLOCK and self.sim_time:
             self.sim_ns = max(self.sim_ns, cv.clock_to_ns(deserialize_message(data, cv.Clock)))
+        try:
+            # rclpy leaves CDR padding uninitialised: compare and store canonical bytes,
+            # so a retransmitted sample is recognised as the copy it is.
+            data = canonical_cdr(self.types[topic], data)
+        except nc.BadInput as e:
+            print(f'recorder: dropped a malformed message on {topic}: {e}', file=sys.stderr)
+            return
         if self.last.get(topic) == data:
             return  # lockstep retransmission
         self.last[topic] = data

@@ -59,15 +59,23 @@ def run_inprocess(sc: Scenario, out: str, figures: bool = True, quiet: bool = Tr
 
 
 def run_graph_session(sc: Scenario, out: str, mode: str = "lockstep", figures: bool = True,
-                      timeout_s: float | None = None) -> dict:
-    """`auv-dive launch`: the node graph as separate processes, then metrics from its bag."""
-    from .bagio import log_from_bag
-    from .launcher import run_graph
+                      timeout_s: float | None = None, faults=None, cmd_timeout_s: float | None = None) -> dict:
+    """`auv-dive launch`: the node graph as separate processes, then metrics from its bag.
 
-    summary = run_graph(sc, out, mode=mode, timeout_s=timeout_s)
+    ``faults`` (a faults.FaultSchedule) are injected by the sim and the launcher;
+    metrics.json then says what was injected under "faults".
+    """
+    from .bagio import log_from_bag
+    from .launcher import CMD_TIMEOUT_S, run_graph
+
+    summary = run_graph(sc, out, mode=mode, timeout_s=timeout_s, faults=faults,
+                        cmd_timeout_s=CMD_TIMEOUT_S if cmd_timeout_s is None else cmd_timeout_s)
     log = log_from_bag(os.path.join(out, "bag"), scenario=sc)
     metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(sc))
     metrics["graph"] = {"mode": mode, "wall_s": summary.get("wall_s"), "topics": summary.get("topics")}
+    if summary.get("faults"):
+        metrics["faults"] = {"injected": summary["faults"], "kills": summary.get("kills"),
+                             "sim_timeouts": summary.get("sim", {}).get("timeouts")}
     write_json_atomic(os.path.join(out, "metrics.json"), metrics)
     if figures:
         from .figures import plot_run
