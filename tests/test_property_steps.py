@@ -7,9 +7,8 @@ observer's estimate is finite for every finite-or-rejected input up to 1e300,
 and always finite behind the observer node's measurement gate.
 
 The controller step is wrapped as the MPC node wraps it (an exception from the
-core -> hold delta(k-1)): the core itself raises LinAlgError for some large
-but finite estimates (see test_controller_core_large_pitch_rate, xfail,
-reported to the lead).
+core -> hold delta(k-1)); test_controller_core_large_pitch_rate checks that the
+core itself falls back (no exception) on a large but finite estimate.
 """
 from __future__ import annotations
 
@@ -117,8 +116,6 @@ def test_gated_observer_estimate_finite_and_bounded(model, gains, ys):
         assert abs(xhat[2]) <= 1e4, xhat   # the gate's depth range keeps the estimate physical
 
 
-@pytest.mark.xfail(strict=True, reason="NROO core: a finite y near the double limit overflows G y "
-                   "in the divergence reset and the estimate becomes NaN (reported to the lead)")
 def test_observer_core_survives_y_near_double_limit(model, gains):
     obs, _ = _fresh(model, gains)
     obs.update(np.array([0.0, 0.0]), 0.0)
@@ -129,9 +126,6 @@ def test_observer_core_survives_y_near_double_limit(model, gains):
     assert np.all(np.isfinite(x1)) and np.all(np.isfinite(x2))
 
 
-@pytest.mark.xfail(strict=True, reason="MPC core (default tuning, Tp = 0.1, affine): at a large pitch "
-                   "rate the 30-step prediction explodes, E is ~1e58 and np.linalg.inv raises "
-                   "LinAlgError instead of a fallback (reported to the lead)")
 def test_controller_core_large_pitch_rate(model, gains):
     _, ctrl = _fresh(model, gains)
     res = ctrl.step(np.array([0.42830073, 2.90102039, 0.0, 0.5]), REF)

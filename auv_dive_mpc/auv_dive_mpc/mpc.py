@@ -180,6 +180,18 @@ class MpcNmol(ControllerBase):
         cons = self.cons.build(pred.Theta, free, self.u_prev)
         return QPInstance(E, F, cons.M, cons.gamma, self.u_prev), cons, pred, free
 
+    def _solve(self, qp: QPInstance, cons) -> QPResult:
+        cfg = self.config
+        if cfg.qp_solver == "daqp":
+            return solve_exact(qp.E, qp.F, qp.M, qp.gamma)
+        res = hildreth(qp.E, qp.F, qp.M, qp.gamma, self.lam_full[cons.index],
+                       cfg.hildreth_max_iter, cfg.hildreth_tol, polish=cfg.hildreth_polish)
+        lam = self.lam_full
+        lam[:] = 0.0
+        if res.converged:              # multipliers of an infeasible QP grow without bound: no warm start
+            lam[cons.index] = res.lam
+        return res
+
     def step(self, xhat, ref) -> StepResult:
         t0 = time.perf_counter_ns()
         ref = self._check_ref(ref)
@@ -187,17 +199,16 @@ class MpcNmol(ControllerBase):
         if x.shape != (4,) or not np.all(np.isfinite(x)):
             self.x_prev = None
             return self._hold(t0, "nonfinite-state")
-        cfg = self.config
         qp, cons, _pred, _free = self.build_qp(x, ref)
         self.last_qp = qp
-        if cfg.qp_solver == "daqp":
-            res: QPResult = solve_exact(qp.E, qp.F, qp.M, qp.gamma)
-        else:
-            res = hildreth(qp.E, qp.F, qp.M, qp.gamma, self.lam_full[cons.index],
-                           cfg.hildreth_max_iter, cfg.hildreth_tol, polish=cfg.hildreth_polish)
-            lam = self.lam_full
-            lam[:] = 0.0
-            lam[cons.index] = res.lam      # a non-converged iterate is still a dual-feasible start
+        if not (np.all(np.isfinite(qp.E)) and np.all(np.isfinite(qp.F))
+                and np.all(np.isfinite(qp.M)) and np.all(np.isfinite(qp.gamma))):
+            # overflow in the prediction (state far outside the model's range)
+            return self._hold(t0, "nonfinite-qp")
+        try:
+            res = self._solve(qp, cons)
+        except np.linalg.LinAlgError:
+            return self._hold(t0, "singular-qp")
         du = res.u
         fallback = None
         if not res.converged or res.max_violation > FEAS_TOL or not np.all(np.isfinite(du)):

@@ -138,9 +138,16 @@ def _num(name: str, v) -> float:
 #: The printed configuration of section 5.2 (eq. 75), exactly.
 PAPER = MpcConfig()
 
-#: Placeholder until the measured default replaces it (see module docstring).
-DEFAULT = MpcConfig(Np=30, Nu=2, Tp=0.1, q_depth=0.1, q_pitch=1.0, r=10.0,
-                    linearisation="affine")
+#: The measured default (SPEC E8; grid and results in the package README section):
+#: 0.1 s prediction step, 6 s horizon, two ramp moves of 1.5 s each (rate
+#: blocking), per-step weights depth 0.1 / pitch 1, R = 10, the printed 30 deg,
+#: 5 deg/s and +-90 deg limits, affine (Taylor) linearisation, Hildreth with
+#: the active-set polish.  Case 1, true state: settles in 23.5 s (paper plant)
+#: and 23.8 s (remus plant).  move_block = 10 settles faster (14.9 s / 20.3 s)
+#: but lost the remus plant in waves with seed 1; 15 survived seeds 0-2.
+DEFAULT = MpcConfig(Np=60, Nu=2, move_block=15, Tp=0.1, q_depth=0.1, q_pitch=1.0, r=10.0,
+                    linearisation="affine", disturbance_ff=False, qp_solver="hildreth",
+                    hildreth_max_iter=1000, hildreth_polish=True)
 
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT}
 

@@ -41,6 +41,8 @@ class GTerm:
 
 #: |x^|^2 above this is treated as divergence (states are O(1) in SI units).
 DIVERGENCE_SQ = 1e12
+#: Larger |y| entries are rejected as corrupt (no depth in m or angle in rad comes near).
+Y_ABS_MAX = 1e6
 
 
 class _ObserverBase:
@@ -96,6 +98,11 @@ class _ObserverBase:
             raise BadInput(f"measurement must have {self.p} entries, got {y.shape[0]}")
         if not (math.isfinite(y[0]) and all(math.isfinite(v) for v in y[1:])):
             faults.append("nonfinite_y")
+            y = None
+        elif float(np.max(np.abs(y))) > Y_ABS_MAX:
+            # Finite but far beyond any depth or angle: a corrupt sample whose products
+            # (G y, the quadratic drag) would overflow; reject it like a NaN.
+            faults.append("out_of_range_y")
             y = None
         try:
             u = float(u_prev) if u_prev is not None else self._u_hold
