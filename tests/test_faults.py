@@ -78,7 +78,9 @@ def _diags(bag, topic):
 @pytest.fixture(scope="module")
 def fault_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("faults") / "run"
-    args = ["launch", "--case", "2", "--duration", "20", "--no-figures", "--quiet", "--out", str(out)]
+    # A short command timeout keeps the run quick while a node is dead.
+    args = ["launch", "--case", "2", "--duration", "20", "--no-figures", "--quiet", "--out", str(out),
+            "--cmd-timeout", "0.5"]
     for f in FAULTS:
         args += ["--inject", f]
     p = run_cli(*args, timeout=400)
@@ -167,7 +169,7 @@ def test_kill_controller_restarts_and_takes_over_the_held_command(tmp_path):
 
     out = tmp_path / "run"
     p = run_cli("launch", "--case", "2", "--duration", "4", "--no-figures", "--quiet", "--out", str(out),
-                "--inject", "kill-controller@2:0.5", timeout=300)
+                "--inject", "kill-controller@2:0.5", "--cmd-timeout", "0.5", timeout=300)
     assert p.returncode == 0, p.stderr
     bag = str(out / "bag")
     cmd = {cv.header_ns(m) // 10_000_000: cv.elevator_to_delta(m)[1]

@@ -116,10 +116,19 @@ class Probe:
     def sub(self, topic):
         from auv_dive_msgs_py import contract as C
 
+        from dataclasses import replace
+
         self.got[topic] = []
-        self.node.create_subscription(C.type_class(C.topic_type(topic)), topic,
-                                      lambda m, t=topic: self.got[t].append((time.monotonic(), m)),
-                                      C.qos_profile(topic))
+        # A deep reader queue and the DDS reception time: the probe shares its
+        # process (and GIL) with the launcher thread, so its callbacks may run late
+        # in bursts; neither may turn into lost samples or a distorted rate.
+        qos = replace(C.qos_spec(topic), depth=5000)
+
+        def on_msg(m, info, t=topic):
+            rx = info.get("received_timestamp") if isinstance(info, dict) else None
+            self.got[t].append((rx / 1e9 if rx else time.monotonic(), m))
+
+        self.node.create_subscription(C.type_class(C.topic_type(topic)), topic, on_msg, C.qos_profile(qos))
 
     def pub(self, topic):
         from auv_dive_msgs_py import contract as C

@@ -233,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "spike-measurement (DUR sim s, default 0.1; spike 0.05), kill-observer, kill-controller "
                          "(killed at sim time T, restarted DUR wall s later, default 1)")
     la.add_argument("--cmd-timeout", type=float, default=None, dest="cmd_timeout",
-                    help="lockstep: wall s the sim waits for a command before holding the last one (default 0.5)")
+                    help="lockstep: wall s the sim waits for a command before holding the last one (default 2)")
     la.add_argument("--out", required=True, help="output directory (bag/, metrics.json, figures, logs/)")
     la.add_argument("--no-figures", action="store_true")
     la.add_argument("--quiet", action="store_true")

@@ -19,7 +19,7 @@ measurement faults go to the sim as its ``faults`` parameter; for a kill the
 sim prints ``sim_node: inject kill-observer@T:DUR`` when it reaches T (and
 pauses in lockstep); this launcher then sends SIGKILL to that node and
 starts it again, with the same command line, DUR wall seconds later (its log
-is appended to).  ``cmd_timeout_s`` (default 0.5 s wall) is passed to the
+is appended to).  ``cmd_timeout_s`` (default 2 s wall) is passed to the
 sim: how long it waits for a command before holding the last one.
 
 Any failure, timeout, KeyboardInterrupt or SIGTERM of the caller stops every
@@ -104,7 +104,9 @@ def _bad_input_line(path: str, exe: str) -> Optional[str]:
 
 
 #: Sim default: how long (wall s) it waits for a command before holding the last one.
-CMD_TIMEOUT_S = 0.5
+# Long enough that a loaded machine never trips it in a healthy run (a timeout
+# changes the run); `--cmd-timeout 0.5` makes fault-injection runs quicker.
+CMD_TIMEOUT_S = 2.0
 
 
 def check_out_dir(out_dir: str) -> str:
@@ -162,7 +164,7 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     node_args = {
         'recorder': [f'bag:={tmp_bag}', f'use_sim_time:={sim_time}'],
         # u(k-1) is either there within ms of y(k) or the sim held it: wait less than the sim
-        'observer': [f'use_sim_time:={sim_time}', f'u_wait_s:={min(0.25, cmd_timeout_s / 2):g}',
+        'observer': [f'use_sim_time:={sim_time}', f'u_wait_s:={cmd_timeout_s / 2:g}',
                      'expect_subscribers:=2'],           # estimate -> mpc, recorder
         'mpc': [f'use_sim_time:={sim_time}', 'expect_subscribers:=3'],  # cmd -> sim, observer, recorder
         'sim': ['wait_for:=observer,mpc,recorder', f'cmd_timeout_s:={cmd_timeout_s:g}',
