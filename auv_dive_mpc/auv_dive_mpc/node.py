@@ -52,7 +52,7 @@ from auv_dive_msgs_py.model import get_model  # noqa: E402
 NODE_PARAMS = {'max_coast_s': 0.25, 'expect_subscribers': 0}
 
 
-class MpcNode(Node):
+class MpcNode(nc.AnsweringNode, Node):
     def __init__(self, argv=None):
         super().__init__('mpc', automatically_declare_parameters_from_overrides=False)
         p = nc.declare_params(self, NODE_PARAMS)
@@ -201,30 +201,8 @@ class MpcNode(Node):
                   'max_violation': 0.0, 'fallback': 'hold'}
         return values, u, "hold"
 
-    def run(self, stop) -> int:
-        from rclpy.executors import SingleThreadedExecutor
-        self.ex = ex = SingleThreadedExecutor()
-        ex.add_node(self)
-        if self.expect_subscribers > 0 and self.mode == 'lockstep':
-            missing = nc.wait_matched([self.pub, self.diag], self.expect_subscribers, 30.0, stop)
-            if missing:
-                print(f'{self.get_name()}: answering although not matched yet: ' + ', '.join(
-                    f'{t} {have}/{want} subscribers' for t, have, want in missing), file=sys.stderr, flush=True)
-            # Joining a running lockstep graph (a restart): the reader queue may hold
-            # samples the sim already gave up on; answer only the newest of them.
-            self._drain_queue, t_end = [], time.monotonic() + 0.2
-            while not stop and time.monotonic() < t_end:
-                ex.spin_once(timeout_sec=0.02)
-            queued, self._drain_queue = self._drain_queue, None
-            if queued:
-                self._on_xhat(max(queued, key=cv.header_ns))
-        while not stop:
-            ex.spin_once(timeout_sec=0.1)
-        return 0
-
-    def close(self):
-        if getattr(self, 'ex', None) is not None:
-            self.ex.shutdown(timeout_sec=0)
+    def _answer(self, msg):
+        self._on_xhat(msg)
 
 
 def main(args=None) -> int:

@@ -18,6 +18,7 @@ import os
 import re
 import signal
 import sys
+import time
 from dataclasses import fields
 from typing import Any, Callable, Dict, Optional
 
@@ -305,3 +306,42 @@ def wait_matched(pubs, n: int, timeout_s: float, stop) -> list:
         if not need or stop or _t.monotonic() > t_end:
             return need
         _t.sleep(0.02)
+
+
+class AnsweringNode:
+    """Run loop shared by the observer and MPC nodes (mixin for an rclpy Node).
+
+    The node answers each input sample with an output stamped like it.  In a
+    lockstep graph it first waits until its outputs are matched (so a restarted
+    node loses nothing from the bag), then answers only the newest of the samples
+    queued while it was starting: the sim gave up on the older ones.
+    Needs ``self.pub``, ``self.diag``, ``self.expect_subscribers``, ``self.mode``
+    and ``self._answer(msg)``; the input callback must append to
+    ``self._drain_queue`` while it is a list.
+    """
+
+    _drain_queue = None
+
+    def run(self, stop) -> int:
+        from rclpy.executors import SingleThreadedExecutor
+        self.ex = ex = SingleThreadedExecutor()
+        ex.add_node(self)
+        if self.expect_subscribers > 0 and self.mode == 'lockstep':
+            missing = wait_matched([self.pub, self.diag], self.expect_subscribers, 30.0, stop)
+            if missing:
+                print(f'{self.get_name()}: answering although not matched yet: ' + ', '.join(
+                    f'{t} {have}/{want} subscribers' for t, have, want in missing), file=sys.stderr, flush=True)
+            self._drain_queue, t_end = [], time.monotonic() + 0.2
+            while not stop and time.monotonic() < t_end:
+                ex.spin_once(timeout_sec=0.02)
+            queued, self._drain_queue = self._drain_queue, None
+            if queued:
+                from . import convert as cv
+                self._answer(max(queued, key=cv.header_ns))
+        while not stop:
+            ex.spin_once(timeout_sec=0.1)
+        return 0
+
+    def close(self):
+        if getattr(self, 'ex', None) is not None:
+            self.ex.shutdown(timeout_sec=0)
