@@ -189,3 +189,26 @@ def test_sensors():
     np.testing.assert_allclose(y.std(0), [0.02, 0.001], rtol=0.05)
     again = Sensors(sigma_z=0.02, sigma_theta=0.001, seed=5)
     np.testing.assert_array_equal(again.measure(x), y[0])
+
+
+def test_remus_wave_hold_applies_exactly_the_recorded_load():
+    """wave_hold (default): the load of (t_k, x_k) is held over the RK4 step (w(k) of eq. 5)."""
+    from auv_dive_sim.waves import SeaState, WaveField
+
+    x0 = np.array([0.0, 0.0, 5.0, 0.0])
+    held = make_plant("remus", waves=WaveField(SeaState(seed=3), U=1.51), x0=x0)
+    staged = make_plant("remus", waves=WaveField(SeaState(seed=3), U=1.51), x0=x0, wave_hold=False)
+    for _ in range(100):
+        x, t = held.x, held.t
+        xn = held.step(0.0)
+        w = held.last_wave
+        # One RK4 step with that load held reproduces the plant's step exactly.
+        h = held.Ts
+        f = lambda xx: held.rhs(t, xx, 0.0, w)[0]  # noqa: E731
+        k1 = f(x); k2 = f(x + h / 2 * k1); k3 = f(x + h / 2 * k2); k4 = f(x + h * k3)
+        np.testing.assert_allclose(xn, x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), rtol=0, atol=1e-15)
+        staged.step(0.0)
+    # Holding the load over 10 ms is a first-order approximation of re-evaluating it
+    # at every stage: over 1 s open loop the heave velocities differ by a few percent.
+    d = np.abs(held.x - staged.x)
+    assert 0 < d[0] < 0.05 * abs(staged.x[0]) and d[2] < 1e-3, (held.x, staged.x)

@@ -504,9 +504,11 @@ def _bench_scaling(log, model, ref, plan) -> dict:
     for axis, pts in points.items():
         rows = []
         for Np, Nu in pts:
-            row = {"Np": Np, "Nu": Nu}
+            # Move blocking shrinks where Nu blocks would not fit in the horizon.
+            block = max(1, min(base.move_block, Np // Nu))
+            row = {"Np": Np, "Nu": Nu, "move_block": block}
             try:
-                ctrl = make_controller("mpc-nmol", model, tuning="default", Np=Np, Nu=Nu)
+                ctrl = make_controller("mpc-nmol", model, tuning="default", Np=Np, Nu=Nu, move_block=block)
                 ctrl.reset()
                 t0 = time.perf_counter()
                 for k in range(3):

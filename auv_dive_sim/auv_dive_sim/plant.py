@@ -172,8 +172,9 @@ class RemusPlant(_Plant):
 
     def __init__(self, Ts=0.01, waves=None, x0=None, max_angle_rad=DEFAULT_MAX_ANGLE,
                  max_rate_rad_s=DEFAULT_MAX_RATE, W=None, B=None, substeps=1,
-                 coeffs: RemusCoefficients | None = None, U=None):
+                 coeffs: RemusCoefficients | None = None, U=None, wave_hold=True):
         c = coeffs or RemusCoefficients()
+        self.wave_hold = bool(wave_hold)
         self.coeffs = c
         self.design_model = get_model("remus", Ts)
         self.U = self.design_model.U if U is None else check_positive("U", U)
@@ -196,11 +197,15 @@ class RemusPlant(_Plant):
         self._Mc = -(c.xg * self.W - c.xb * self.B)   # coefficient of cos(theta)
         super().__init__(Ts, waves, x0, max_angle_rad, max_rate_rad_s)
 
-    def rhs(self, t: float, x: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
-        """(x_dot, [Z_wave, M_wave]) of eq. (1)-(2) at (t, x) for a held elevator delta."""
+    def rhs(self, t: float, x: np.ndarray, delta: float, wave=None) -> tuple[np.ndarray, np.ndarray]:
+        """(x_dot, [Z_wave, M_wave]) of eq. (1)-(2) at (t, x) for a held elevator delta.
+
+        ``wave``: the loads to use; None evaluates them at (t, x).
+        """
         w, q, _, th = x
         st, ct = math.sin(th), math.cos(th)
-        wave = self._wave_loads(t, x)
+        if wave is None:
+            wave = self._wave_loads(t, x)
         Fz = (self._n11 * w + self._n12 * q + self._Zww * w * abs(w)
               + self._WB * ct + self._Zd * delta + wave[0])
         Fm = (self._n21 * w + self._n22 * q + self._Mqq * q * abs(q) - self._mzg * w * q
@@ -216,20 +221,28 @@ class RemusPlant(_Plant):
         wave0 = None
         for i in range(self.substeps):
             ti = t + i * h
-            k1, wv = self.rhs(ti, x, delta)
+            # wave_hold: the load of (t_i, x_i) is held over the RK4 step, as the
+            # sampled w(k) of eq. (5); otherwise it is re-evaluated at every stage.
+            held = self._wave_loads(ti, x) if self.wave_hold else None
+            k1, wv = self.rhs(ti, x, delta, held)
             if wave0 is None:
                 wave0 = wv
-            k2, _ = self.rhs(ti + h / 2, x + h / 2 * k1, delta)
-            k3, _ = self.rhs(ti + h / 2, x + h / 2 * k2, delta)
-            k4, _ = self.rhs(ti + h, x + h * k3, delta)
+            k2, _ = self.rhs(ti + h / 2, x + h / 2 * k1, delta, held)
+            k3, _ = self.rhs(ti + h / 2, x + h / 2 * k2, delta, held)
+            k4, _ = self.rhs(ti + h, x + h * k3, delta, held)
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return x, wave0
 
 
 def make_plant(preset: str, *, Ts: float = 0.01, waves=None, x0=None, W=None, B=None,
                max_angle_rad: float = DEFAULT_MAX_ANGLE, max_rate_rad_s: float = DEFAULT_MAX_RATE,
-               substeps: int = 1, disturbance: str = "physical"):
+               substeps: int = 1, disturbance: str = "physical", wave_hold: bool = True):
     """The plant of a preset (``paper`` | ``remus``), see the module docstring.
+
+    ``wave_hold`` (remus): hold the wave load of (t_k, x_k) over each RK4 step,
+    as the sampled disturbance w(k) of eq. (5), so /auv/wave_wrench is exactly
+    the load applied; False re-evaluates it at every RK4 stage (4x the cost;
+    measured difference on the 60 s Case 2 run: see README).
 
     ``waves``: None (calm sea), a ``WaveField``, or a ``SeaState`` (then the
     field is built for the preset's surge speed and the REMUS hull).
@@ -251,4 +264,5 @@ def make_plant(preset: str, *, Ts: float = 0.01, waves=None, x0=None, W=None, B=
         return PaperPlant(Ts, waves, x0, max_angle_rad, max_rate_rad_s, disturbance=disturbance)
     if disturbance != "physical":
         raise BadInput(f"disturbance {disturbance!r} applies to the paper plant only")
-    return RemusPlant(Ts, waves, x0, max_angle_rad, max_rate_rad_s, W=W, B=B, substeps=substeps)
+    return RemusPlant(Ts, waves, x0, max_angle_rad, max_rate_rad_s, W=W, B=B, substeps=substeps,
+                      wave_hold=wave_hold)
