@@ -327,7 +327,13 @@ def test_realtime_graph_runs_at_Ts(ros, tmp_path):
     if "err" in out:
         raise out["err"]
     arr = np.array([t for t, _ in probe.got["/auv/state_estimate"]])
-    assert len(arr) >= 500, len(arr)
+    # The probe is not part of the graph the sim waits for: discovery may match it
+    # up to ~2 s into the run (measured 1.3-1.6 s).  From its first sample on it must
+    # miss nothing, and it must see most of the run.
+    k = sorted(round((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) / 1e7)
+               for _, m in probe.got["/auv/state_estimate"])
+    assert len(k) >= 300, (len(k), k[:3], k[-3:])
+    assert len(set(k)) == k[-1] - k[0] + 1, "gaps after the probe matched"
     # rate over the steady part (the first and last 0.5 s left out)
     mid = arr[(arr > arr[0] + 0.5) & (arr < arr[-1] - 0.5)]
     rate = (len(mid) - 1) / (mid[-1] - mid[0])
