@@ -100,16 +100,24 @@ def _check_out(out: str) -> str:
     return out
 
 
+def _summary(metrics: dict) -> str:
+    """One line of the headline metrics of a run."""
+    d = metrics["depth"]
+    st = d["settling_time_s"]
+    settle = f"settled within 0.05 m at {st:.1f} s" if st is not None else "depth never stayed within 0.05 m"
+    return (f"{settle}, final depth error {d['final_error_m']:+.3f} m, "
+            f"peak elevator {metrics['elevator']['max_abs_deg']:.2f} deg, "
+            f"{metrics['constraint_violations']} constraint violations")
+
+
 def cmd_simulate(args) -> int:
     sc = _scenario(args)
     out = _check_out(args.out)
     from .session import run_inprocess
 
-    metrics = run_inprocess(sc, out, figures=not args.no_figures, quiet=args.quiet)
+    metrics = run_inprocess(sc, out, figures=not args.no_figures)
     if not args.quiet:
-        d = metrics["depth"]
-        print(f"wrote {out}: settling {d['settling_time_s']} s, final depth error {d['final_error_m']:.4f} m, "
-              f"peak elevator {metrics['elevator']['max_abs_deg']:.2f} deg")
+        print(f"wrote {out}: {_summary(metrics)}")
     return 0
 
 
@@ -131,9 +139,7 @@ def cmd_launch(args) -> int:
     metrics = run_graph_session(sc, out, mode=args.mode, figures=not args.no_figures, timeout_s=args.timeout,
                           faults=faults, cmd_timeout_s=cmd_timeout)
     if not args.quiet:
-        d = metrics["depth"]
-        print(f"wrote {out} ({args.mode} graph run): settling {d['settling_time_s']} s, "
-              f"final depth error {d['final_error_m']:.4f} m, peak elevator {metrics['elevator']['max_abs_deg']:.2f} deg")
+        print(f"wrote {out} ({args.mode} graph run): {_summary(metrics)}")
     return 0
 
 

@@ -32,7 +32,7 @@ def rate_limit_of(sc: Scenario) -> float:
     return float(TUNINGS[sc.tuning].rate_max_rad_s)
 
 
-def run_inprocess(sc: Scenario, out: str, figures: bool = True, quiet: bool = True) -> dict:
+def run_inprocess(sc: Scenario, out: str, figures: bool = True) -> dict:
     """`auv-dive simulate`: closed loop in process, recorded to out/bag like a graph run."""
     from .bagio import BagSink
     from .runner import simulate
