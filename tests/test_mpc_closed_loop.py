@@ -3,7 +3,6 @@ state as estimate; NMPC on the same problem (SPEC E8)."""
 import math
 
 import numpy as np
-import pytest
 
 from auv_dive_msgs_py.model import get_model
 from auv_dive_mpc import make_controller

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 
-from auv_dive_msgs_py.errors import BadInput
+from auv_dive_msgs_py.errors import BadInput, as_number
 
 LINEARISATIONS = ("printed", "affine")
 QP_SOLVERS = ("hildreth", "daqp")
@@ -124,15 +124,7 @@ class MpcConfig:
 
 
 def _num(name: str, v) -> float:
-    if isinstance(v, bool):
-        raise BadInput(f"{name} must be a number, got {v!r}")
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise BadInput(f"{name} must be a number, got {v!r}") from None
-    if not math.isfinite(f):
-        raise BadInput(f"{name} must be finite, got {v!r}")
-    return f
+    return as_number(name, v)
 
 
 #: The printed configuration of section 5.2 (eq. 75), exactly.

@@ -16,12 +16,11 @@ Pure numpy: importable without rclpy.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .errors import BadInput
+from .errors import BadInput, as_number
 
 #: Output matrix: y = [z, theta] (eq. 3).
 C = np.array([[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
@@ -211,13 +210,7 @@ G_COEFFS_PRINTED = np.array([[-0.02, -0.0066, 0.0], [0.0046, -0.2272, 0.0]])
 
 def check_positive(name: str, value) -> float:
     """A finite, strictly positive float, or BadInput naming the value."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise BadInput(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise BadInput(f"{name} must be finite and > 0, got {value!r}")
-    return v
+    return as_number(name, value, positive=True)
 
 
 def paper_model() -> DiscreteModel:

@@ -22,7 +22,7 @@ import time
 from dataclasses import fields
 from typing import Any, Callable, Dict, Optional
 
-from .errors import BadInput
+from .errors import BadInput, as_number
 from .ros_env import ensure_ros_env
 from .scenario import Scenario
 
@@ -127,13 +127,8 @@ def as_bool(name: str, v) -> bool:
 
 
 def as_float(name: str, v, *, positive=False) -> float:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise BadInput(f'{name} must be a number, got {v!r}') from None
-    if f != f or (positive and f <= 0):
-        raise BadInput(f'{name} must be {"> 0" if positive else "a number"}, got {v!r}')
-    return f
+    """A parameter as a float (infinity allowed: e.g. "never time out")."""
+    return as_number(name, v, positive=positive, allow_inf=True)
 
 
 def controller_diag_values(res) -> dict:

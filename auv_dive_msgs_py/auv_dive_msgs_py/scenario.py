@@ -8,10 +8,9 @@ run and the metrics, so a run is described in exactly one place.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
 
-from .errors import BadInput
+from .errors import BadInput, as_number
 from .model import PRESETS, TS_PAPER
 
 CASES = (1, 2)
@@ -21,18 +20,7 @@ TUNINGS = ("default", "paper")
 GAINS = ("auto", "paper", "lmi")
 
 
-def _finite(name, v, *, positive=False, nonneg=False):
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise BadInput(f"{name} must be a number, got {v!r}") from None
-    if not math.isfinite(f):
-        raise BadInput(f"{name} must be finite, got {v!r}")
-    if positive and f <= 0:
-        raise BadInput(f"{name} must be > 0, got {v!r}")
-    if nonneg and f < 0:
-        raise BadInput(f"{name} must be >= 0, got {v!r}")
-    return f
+_finite = as_number
 
 
 def _choice(name, v, choices):

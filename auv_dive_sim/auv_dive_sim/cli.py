@@ -13,7 +13,7 @@ import sys
 
 from auv_dive_msgs_py.errors import BadInput
 
-from auv_dive_msgs_py.scenario import CASES, CONTROLLERS, GAINS, OBSERVERS, TUNINGS, Scenario
+from auv_dive_msgs_py.scenario import CONTROLLERS, GAINS, OBSERVERS, TUNINGS, Scenario
 
 
 class _Parser(argparse.ArgumentParser):

@@ -228,7 +228,7 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
                 if time.monotonic() >= t_restart:
                     del dead[role]
                     with open(logs[role], 'a', encoding='utf-8') as log:
-                        log.write(f'\n--- launcher: restarted after an injected kill ---\n')
+                        log.write('\n--- launcher: restarted after an injected kill ---\n')
                     start(role, 'a')
                     for d in injected:
                         if d['role'] == role and 'restarted_wall_s' not in d:
