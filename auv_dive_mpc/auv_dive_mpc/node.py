@@ -55,15 +55,7 @@ NODE_PARAMS = {'max_coast_s': 0.25, 'expect_subscribers': 0}
 class MpcNode(nc.AnsweringNode, Node):
     def __init__(self, argv=None):
         super().__init__('mpc', automatically_declare_parameters_from_overrides=False)
-        p = nc.declare_params(self, NODE_PARAMS)
-        self.sc = nc.scenario_from_params(p)
-        self.mode = nc.check_mode(p['mode'])
-        # > 0: before answering, wait until the output topic has this many matched
-        # subscribers (the launcher sets it, so a restarted node loses nothing)
-        es = nc.as_float('expect_subscribers', p['expect_subscribers'])
-        if es < 0 or es != int(es):
-            raise nc.BadInput(f"expect_subscribers must be an integer >= 0, got {p['expect_subscribers']!r}")
-        self.expect_subscribers = int(es)
+        p = self._setup(NODE_PARAMS)
         max_coast = p['max_coast_s']
         self.max_coast_ns = int(round(1e9 * max(0.0, nc.as_float('max_coast_s', max_coast))))
         from auv_dive_mpc import make_controller

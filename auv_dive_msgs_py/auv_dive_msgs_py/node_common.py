@@ -317,6 +317,19 @@ class AnsweringNode:
 
     _drain_queue = None
 
+    def _setup(self, node_params: Dict[str, Any]) -> Dict[str, Any]:
+        """Declare and read the parameters common to answering nodes; returns all of them."""
+        p = declare_params(self, node_params)
+        self.sc = scenario_from_params(p)
+        self.mode = check_mode(p['mode'])
+        # > 0: before answering, wait until the output topic has this many matched
+        # subscribers (the launcher sets it, so a restarted node loses nothing)
+        es = as_float('expect_subscribers', p['expect_subscribers'])
+        if es < 0 or es != int(es):
+            raise BadInput(f"expect_subscribers must be an integer >= 0, got {p['expect_subscribers']!r}")
+        self.expect_subscribers = int(es)
+        return p
+
     def run(self, stop) -> int:
         from rclpy.executors import SingleThreadedExecutor
         self.ex = ex = SingleThreadedExecutor()

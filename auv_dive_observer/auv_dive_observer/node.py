@@ -69,15 +69,7 @@ COAST_COV = np.eye(4) * cv.UNOBSERVED_VARIANCE
 class ObserverNode(nc.AnsweringNode, Node):
     def __init__(self, argv=None):
         super().__init__('observer', automatically_declare_parameters_from_overrides=False)
-        p = nc.declare_params(self, NODE_PARAMS)
-        self.sc = nc.scenario_from_params(p)
-        self.mode = nc.check_mode(p['mode'])
-        # > 0: before answering, wait until the output topic has this many matched
-        # subscribers (the launcher sets it, so a restarted node loses nothing)
-        es = nc.as_float('expect_subscribers', p['expect_subscribers'])
-        if es < 0 or es != int(es):
-            raise nc.BadInput(f"expect_subscribers must be an integer >= 0, got {p['expect_subscribers']!r}")
-        self.expect_subscribers = int(es)
+        p = self._setup(NODE_PARAMS)
         self.u_wait_s = nc.as_float('u_wait_s', p['u_wait_s'], positive=True)
         self.Ts_ns = self.sc.Ts_ns
         Ts = self.sc.Ts
