@@ -124,6 +124,20 @@ class ControllerBase:
             d = up
         return min(max(d, lo), hi)
 
+    def step(self, xhat, ref) -> StepResult:
+        """u(k) for the estimate x^(k) and reference [z_ref, theta_ref] (section 4.4).
+
+        Shared guards: the reference is checked against the output bounds, and a
+        non-finite estimate holds the previous command (fallback "nonfinite-state").
+        """
+        t0 = time.perf_counter_ns()
+        ref = self._check_ref(ref)
+        x = np.asarray(xhat, dtype=float).reshape(-1)
+        if x.shape != (4,) or not np.all(np.isfinite(x)):
+            self.x_prev = None
+            return self._hold(t0, "nonfinite-state")
+        return self._step(x, ref, t0)
+
     def _hold(self, t0: int, reason: str) -> StepResult:
         d = self._apply(0.0)
         self.u_prev = d
@@ -192,13 +206,7 @@ class MpcNmol(ControllerBase):
             lam[cons.index] = res.lam
         return res
 
-    def step(self, xhat, ref) -> StepResult:
-        t0 = time.perf_counter_ns()
-        ref = self._check_ref(ref)
-        x = np.asarray(xhat, dtype=float).reshape(-1)
-        if x.shape != (4,) or not np.all(np.isfinite(x)):
-            self.x_prev = None
-            return self._hold(t0, "nonfinite-state")
+    def _step(self, x: np.ndarray, ref: np.ndarray, t0: int) -> StepResult:
         qp, cons, _pred, _free = self.build_qp(x, ref)
         self.last_qp = qp
         if not (np.all(np.isfinite(qp.E)) and np.all(np.isfinite(qp.F))

@@ -78,13 +78,7 @@ class Nmpc(ControllerBase):
             dY[2 * i + 1] = S[3]
         return Y, dY
 
-    def step(self, xhat, ref) -> StepResult:
-        t0 = time.perf_counter_ns()
-        ref = self._check_ref(ref)
-        x = np.asarray(xhat, dtype=float).reshape(-1)
-        if x.shape != (4,) or not np.all(np.isfinite(x)):
-            self.x_prev = None
-            return self._hold(t0, "nonfinite-state")
+    def _step(self, x: np.ndarray, ref: np.ndarray, t0: int) -> StepResult:
         cfg = self.config
         c = self._disturbance(x) if cfg.disturbance_ff else None
         up = self.u_prev

@@ -177,6 +177,16 @@ def _recording_run(sc, tmp: str) -> float:
 
 
 # ------------------------------------------------------------------ MPC steps
+def _probe_step_cost(ctrl, log, ref, n: int = 3) -> float:
+    """Seconds per step on the first n recorded states (sizes a run to its budget)."""
+    ctrl.reset()
+    t0 = time.perf_counter()
+    for k in range(n):
+        _set_past(ctrl, log.xhat, log.delta_cmd, k)
+        ctrl.step(log.xhat[k], ref)
+    return (time.perf_counter() - t0) / n
+
+
 def _set_past(ctrl, xhat, u_run, k) -> None:
     """Hold u(k-1) and x^(k-1) as in the recorded run (the step reads both)."""
     if hasattr(ctrl, "u_prev"):
@@ -299,12 +309,7 @@ def _bench_nmpc(log, model, ref, plan, nmol_per_state, series: dict) -> dict:
     ctrl = make_controller("nmpc", model, tuning="default")
     K = len(log.t)
     # Probe the cost on a few states to size the run to the budget.
-    ctrl.reset()
-    t0 = time.perf_counter()
-    for k in range(3):
-        _set_past(ctrl, log.xhat, log.delta_cmd, k)
-        ctrl.step(log.xhat[k], ref)
-    per = (time.perf_counter() - t0) / 3
+    per = _probe_step_cost(ctrl, log, ref)
     n = int(np.clip(plan["nmpc_budget_s"] / max(per, 1e-6), 6, 400))
     nw = plan["nmpc_windows"]
     idx = _windows(K, nw, max(2, n // nw))
@@ -509,12 +514,7 @@ def _bench_scaling(log, model, ref, plan) -> dict:
             row = {"Np": Np, "Nu": Nu, "move_block": block}
             try:
                 ctrl = make_controller("mpc-nmol", model, tuning="default", Np=Np, Nu=Nu, move_block=block)
-                ctrl.reset()
-                t0 = time.perf_counter()
-                for k in range(3):
-                    _set_past(ctrl, log.xhat, log.delta_cmd, k)
-                    ctrl.step(log.xhat[k], ref)
-                per = (time.perf_counter() - t0) / 3
+                per = _probe_step_cost(ctrl, log, ref)
                 n = int(np.clip(plan["scaling_budget_s"] / max(per, 1e-7), 10, 2000))
                 idx = _windows(K, 2, max(5, n // 2))
                 times, info = _replay_steps(ctrl, log.xhat, log.delta_cmd, ref, idx, 1, warmup=False,
