@@ -1,11 +1,11 @@
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = 'auv_dive_sim'
 
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name],
+    packages=find_packages(include=[package_name, package_name + '.*']),
     package_data={package_name: ['py.typed']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
@@ -19,9 +19,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'sim_node = auv_dive_sim.sim_node:main',
+            'sim_node = auv_dive_sim.nodes.sim_node:main',
             'auv-dive = auv_dive_sim.cli:main',
-            'recorder = auv_dive_sim.recorder:main'
+            'recorder = auv_dive_sim.nodes.recorder:main'
         ],
     },
 )

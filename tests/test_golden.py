@@ -104,7 +104,7 @@ def test_inprocess_run_reproduces_golden_bag(name):
 
 
 def _workspace_built():
-    from auv_dive_sim.ros2_shim import ShimError, resolve_executable, workspace_env
+    from auv_dive_sim.graph.ros2_shim import ShimError, resolve_executable, workspace_env
 
     try:
         env = workspace_env()

@@ -23,7 +23,7 @@ DDS_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
 
 
 def _workspace_built():
-    from auv_dive_sim.ros2_shim import ShimError, resolve_executable, workspace_env
+    from auv_dive_sim.graph.ros2_shim import ShimError, resolve_executable, workspace_env
 
     try:
         env = workspace_env(ENV)
@@ -168,7 +168,7 @@ def _bag_rows(bag, Ts_ns):
 
 def test_lockstep_graph_equals_inprocess(tmp_path):
     from auv_dive_msgs_py.scenario import Scenario
-    from auv_dive_sim.launcher import run_graph
+    from auv_dive_sim.graph.launcher import run_graph
     from auv_dive_sim.runner import simulate
 
     sc = Scenario(case=2, duration=10.0)
@@ -304,7 +304,7 @@ def test_sim_alone_publishes_and_recorder_sigint_leaves_complete_bag(ros, procs,
 # --- real time -------------------------------------------------------------------------
 def test_realtime_graph_runs_at_Ts(ros, tmp_path):
     from auv_dive_msgs_py.scenario import Scenario
-    from auv_dive_sim.launcher import run_graph
+    from auv_dive_sim.graph.launcher import run_graph
 
     probe = Probe(ros, "probe_rate")
     probe.sub("/auv/state_estimate")

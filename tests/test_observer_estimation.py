@@ -186,7 +186,7 @@ def test_api_errors(paper):
 def _wave_loads(seed, T, Ts):
     """Z, M along a trajectory: the team's wave module if present, else sum of sinusoids."""
     try:
-        from auv_dive_sim.waves import SeaState, WaveField
+        from auv_dive_sim.physics.waves import SeaState, WaveField
         wf = WaveField(SeaState(seed=seed), U=1.51)
         return lambda t, x: wf.loads(t, x)
     except ImportError:  # pragma: no cover - fallback until waves.py exists

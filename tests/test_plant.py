@@ -6,9 +6,9 @@ import pytest
 
 from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.model import RemusCoefficients, get_model
-from auv_dive_sim.plant import DEFAULT_MAX_ANGLE, DEFAULT_MAX_RATE, make_plant
-from auv_dive_sim.sensors import Sensors
-from auv_dive_sim.waves import SeaState, WaveField
+from auv_dive_sim.physics.plant import DEFAULT_MAX_ANGLE, DEFAULT_MAX_RATE, make_plant
+from auv_dive_sim.physics.sensors import Sensors
+from auv_dive_sim.physics.waves import SeaState, WaveField
 
 X0_SMALL = np.array([0.05, 0.02, 0.5, math.radians(2.0)])
 
@@ -193,7 +193,7 @@ def test_sensors():
 
 def test_remus_wave_hold_applies_exactly_the_recorded_load():
     """wave_hold (default): the load of (t_k, x_k) is held over the RK4 step (w(k) of eq. 5)."""
-    from auv_dive_sim.waves import SeaState, WaveField
+    from auv_dive_sim.physics.waves import SeaState, WaveField
 
     x0 = np.array([0.0, 0.0, 5.0, 0.0])
     held = make_plant("remus", waves=WaveField(SeaState(seed=3), U=1.51), x0=x0)

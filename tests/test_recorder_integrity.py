@@ -23,7 +23,7 @@ ROS2 = os.path.join(VENV_BIN, "ros2")
 @pytest.fixture(scope="module")
 def cut_bags(tmp_path_factory):
     from auv_dive_msgs_py.scenario import Scenario
-    from auv_dive_sim.launcher import write_params
+    from auv_dive_sim.graph.launcher import write_params
 
     d = tmp_path_factory.mktemp("rec")
     params = write_params(str(d / "params.yaml"), Scenario(case=2, duration=60.0), "lockstep")

@@ -24,7 +24,7 @@ STEPS = 150  # 1.5 s at Ts = 0.01 s
 
 
 def _workspace_built():
-    from auv_dive_sim.ros2_shim import ShimError, resolve_executable, workspace_env
+    from auv_dive_sim.graph.ros2_shim import ShimError, resolve_executable, workspace_env
 
     try:
         env = workspace_env()

@@ -19,7 +19,7 @@ def ros2(*args, timeout=60):
 
 
 def _built():
-    from auv_dive_sim.ros2_shim import ShimError, resolve_executable
+    from auv_dive_sim.graph.ros2_shim import ShimError, resolve_executable
 
     try:
         resolve_executable("auv_dive_sim", "sim_node")
@@ -50,7 +50,7 @@ def test_pkg_executables_and_lookup_order():
     assert p.returncode == 0, p.stderr
     lines = set(p.stdout.split("\n"))
     assert {"auv_dive_sim sim_node", "auv_dive_sim recorder"} <= lines
-    from auv_dive_sim.ros2_shim import package_prefix, workspace_env
+    from auv_dive_sim.graph.ros2_shim import package_prefix, workspace_env
 
     env = workspace_env({"PATH": "/usr/bin"})
     prefix = package_prefix("auv_dive_mpc", env)
@@ -65,7 +65,7 @@ def test_pkg_executables_and_lookup_order():
 
 def test_msg_to_yaml_shape():
     from auv_dive_msgs_py import convert as cv
-    from auv_dive_sim.ros2_shim import msg_to_yaml
+    from auv_dive_sim.graph.ros2_shim import msg_to_yaml
 
     text = "\n".join(msg_to_yaml(cv.elevator_msg(1_500_000_000, 0.25)))
     assert "header:\n  stamp:\n    sec: 1\n    nanosec: 500000000" in text

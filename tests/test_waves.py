@@ -7,7 +7,7 @@ from scipy.integrate import quad
 
 from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.model import RemusCoefficients
-from auv_dive_sim.waves import G, SeaState, WaveField, no_waves, pm_spectrum
+from auv_dive_sim.physics.waves import G, SeaState, WaveField, no_waves, pm_spectrum
 
 HULL = RemusCoefficients()
 D, L = HULL.hull_diameter, HULL.hull_length

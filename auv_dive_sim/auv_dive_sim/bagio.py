@@ -222,7 +222,7 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
 
 def applied_elevator(cmd: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Replay the plant's actuator limits on the commands (as plant.py applies them)."""
-    from .plant import make_plant
+    from .physics.plant import make_plant
 
     plant = make_plant(scenario.plant, Ts=scenario.Ts)
     out = np.empty(len(cmd))

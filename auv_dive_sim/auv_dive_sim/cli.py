@@ -126,7 +126,7 @@ def cmd_launch(args) -> int:
     from auv_dive_msgs_py.node_common import as_float, check_mode
 
     from .faults import FaultSchedule
-    from .launcher import CMD_TIMEOUT_S, check_out_dir
+    from .graph.launcher import CMD_TIMEOUT_S, check_out_dir
     from .session import run_graph_session
 
     check_mode(args.mode)
@@ -170,7 +170,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from .replay import RERUN_MODES, run_replay
+    from .graph.replay import RERUN_MODES, run_replay
 
     if args.rerun not in RERUN_MODES:
         raise BadInput(f"unknown --rerun {args.rerun!r} (choose from {', '.join(RERUN_MODES)})")

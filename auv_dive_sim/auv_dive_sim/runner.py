@@ -48,9 +48,9 @@ class RunLog:
 
 def build_plant(sc: Scenario):
     """Plant, waves and sensors of a scenario (used by the runner and sim node)."""
-    from .plant import make_plant
-    from .sensors import Sensors
-    from .waves import SeaState, WaveField
+    from .physics.plant import make_plant
+    from .physics.sensors import Sensors
+    from .physics.waves import SeaState, WaveField
 
     waves = None
     if sc.waves_on:

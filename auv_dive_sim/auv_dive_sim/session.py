@@ -66,7 +66,7 @@ def run_graph_session(sc: Scenario, out: str, mode: str = "lockstep", figures: b
     metrics.json then says what was injected under "faults".
     """
     from .bagio import log_from_bag
-    from .launcher import CMD_TIMEOUT_S, run_graph
+    from .graph.launcher import CMD_TIMEOUT_S, run_graph
 
     summary = run_graph(sc, out, mode=mode, timeout_s=timeout_s, faults=faults,
                         cmd_timeout_s=CMD_TIMEOUT_S if cmd_timeout_s is None else cmd_timeout_s)

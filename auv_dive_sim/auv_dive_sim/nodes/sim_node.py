@@ -98,7 +98,7 @@ class SimNode(Node):
                               f"(choose from {', '.join(ROLES)})")
         self.roles = set(roles)
         self.kill_pause_s = max(0.0, nc.as_float('kill_pause_s', p['kill_pause_s']))
-        from .faults import FaultSchedule
+        from ..faults import FaultSchedule
         fs = p['faults']
         fs = '' if fs is None or str(fs).strip().lower() in ('', 'none', '[]') else str(fs)
         try:
@@ -109,7 +109,7 @@ class SimNode(Node):
         self.y_good = None             # last reading published without a fault (stale source)
         self.n_pub = {t: 0 for t in SIM_TOPICS}
         self.injected = []
-        from .runner import build_plant
+        from ..runner import build_plant
         self.plant, self.sensors = build_plant(self.sc)
         self.Ts_ns = self.sc.Ts_ns
         self.K = self.sc.steps
@@ -202,7 +202,7 @@ class SimNode(Node):
 
     def _faulted_y(self, t_ns, y):
         """The reading to publish at t_ns under the fault schedule (None = dropped)."""
-        from .faults import apply_measurement_fault
+        from ..faults import apply_measurement_fault
         f = self.faults.measurement_fault(t_ns) if self.faults else None
         if f is not self.fault_now:
             if self.fault_now is not None:

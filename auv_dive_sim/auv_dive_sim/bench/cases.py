@@ -146,7 +146,7 @@ def _environment() -> dict:
 def _timed_simulate(sc, sink=None):
     """(RunLog, steps/s of the loop): the runner's progress callback (every 1000
     steps) timestamps the loop, so model set-up and gain synthesis are excluded."""
-    from .runner import simulate
+    from ..runner import simulate
 
     marks = []
 
@@ -166,7 +166,7 @@ def _timed_simulate(sc, sink=None):
 
 
 def _recording_run(sc, tmp: str) -> float:
-    from .bagio import BagSink
+    from ..bagio import BagSink
 
     bag = os.path.join(tmp, "inprocess_bag")
     shutil.rmtree(bag, ignore_errors=True)
@@ -640,7 +640,7 @@ def _realtime_facts(bag: str, Ts: float) -> dict:
 def _bench_graph(plan, tmp: str, domain: int) -> tuple[dict, dict]:
     from auv_dive_msgs_py.scenario import Scenario
 
-    from .launcher import run_graph
+    from ..graph.launcher import run_graph
 
     env = _graph_env(domain)
     lock: dict
@@ -695,7 +695,7 @@ def _profile(fn, top: int = 8) -> list:
 def _bench_profiles(log, sc, model, ref, plan) -> dict:
     from auv_dive_mpc import make_controller
 
-    from .runner import simulate
+    from ..runner import simulate
 
     n = min(plan["profile_steps"], len(log.t))
     ctrl = make_controller("mpc-nmol", model, tuning="default")

@@ -111,7 +111,7 @@ def load_plan(bag: str, rerun: str) -> ReplayPlan:
     from auv_dive_msgs_py import bag as B
     from rclpy.serialization import deserialize_message
 
-    from .bagio import check_topic_types, scenario_from_summary
+    from ..bagio import check_topic_types, scenario_from_summary
 
     if rerun not in RERUN_MODES[:3]:
         raise BadInput(f"unknown --rerun {rerun!r} (choose from {', '.join(RERUN_MODES)})")
@@ -325,10 +325,10 @@ def _rerun(plan: ReplayPlan, out: str, rate, timeout_s, retry_s, step_timeout_s,
     from auv_dive_msgs_py.convert import clock_msg
     from rclpy.serialization import serialize_message
 
-    from .bagio import SCENARIO_RECORD
+    from ..bagio import SCENARIO_RECORD
     from .launcher import _stop, write_params
     from .ros2_shim import ShimError, run_command
-    from .session import write_json_atomic
+    from ..session import write_json_atomic
 
     out = os.path.abspath(out)
     final_bag = os.path.join(out, 'bag')
@@ -593,6 +593,6 @@ def play_bag(bag: str, rate: float = 1.0, delay_s: float = 1.0, out: Optional[st
            'wall_s': wall, 'expected_wall_s': dur / rate,
            'late_ms_max': max(lag) * 1e3 if lag else 0.0, 'source_truncated': bool(summary.get('truncated'))}
     if out:
-        from .session import write_json_atomic
+        from ..session import write_json_atomic
         write_json_atomic(os.path.join(out, 'replay.json'), res)
     return res

@@ -26,7 +26,7 @@ from typing import Dict, List, Optional, Tuple
 
 from auv_dive_msgs_py.ros_env import ensure_ros_env, workspace_prefixes
 
-_SHIM_MARK = 'auv_dive_sim.ros2_shim'
+_SHIM_MARKS = ('auv_dive_sim.ros2_shim', 'auv_dive_sim.graph.ros2_shim')
 
 
 class ShimError(Exception):
@@ -121,7 +121,8 @@ def run_command(pkg: str, exe: str, args=(), base_env=None) -> Tuple[List[str], 
 def _is_shim(path: str) -> bool:
     try:
         with open(path, 'rb') as f:
-            return _SHIM_MARK.encode() in f.read(4096)
+            head = f.read(4096)
+        return any(m.encode() in head for m in _SHIM_MARKS)
     except OSError:
         return True
 

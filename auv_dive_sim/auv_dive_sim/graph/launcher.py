@@ -141,7 +141,7 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
         raise BadInput(f'run_graph needs a Scenario, got {type(sc).__name__}')
     from auv_dive_msgs_py.node_common import as_float
 
-    from .faults import FaultSchedule, KILL_ROLE
+    from ..faults import FaultSchedule, KILL_ROLE
     sched = faults if isinstance(faults, FaultSchedule) else FaultSchedule.parse(faults, sc.duration)
     cmd_timeout_s = as_float('cmd_timeout_s', cmd_timeout_s, positive=True)
     out_dir = check_out_dir(out_dir)
