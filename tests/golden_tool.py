@@ -112,10 +112,9 @@ def main(argv=None) -> int:
     manifest = {k: manifest[k] for k in scen if k in manifest}
     doc = {"regenerate": ".venv/bin/python tools/make_golden.py", "bags": manifest,
            "total_bytes": sum(e["bytes"] for e in manifest.values())}
-    with open(manifest_path + ".tmp", "w", encoding="utf-8") as f:
-        json.dump(doc, f, indent=2)
-        f.write("\n")
-    os.replace(manifest_path + ".tmp", manifest_path)
+    from auv_dive_sim.rundir import write_json_atomic
+
+    write_json_atomic(manifest_path, doc)
     print(f"total {doc['total_bytes'] / 1e3:.0f} kB in {os.path.relpath(GOLDEN_DIR, REPO)}")
     return 0
 

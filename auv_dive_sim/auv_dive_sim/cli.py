@@ -15,6 +15,8 @@ from auv_dive_msgs_py.errors import BadInput
 
 from auv_dive_msgs_py.scenario import CONTROLLERS, GAINS, OBSERVERS, TUNINGS, Scenario
 
+from .rundir import check_new_out as _check_out
+
 
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line on stderr and exit 2."""
@@ -84,22 +86,6 @@ def cmd_observer_gain(args) -> int:
     return 0
 
 
-def _check_out(out: str) -> str:
-    out = os.path.abspath(out)
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise BadInput(f"output path {out} exists and is not a directory")
-    if os.path.exists(out) and os.listdir(out):
-        raise BadInput(f"output directory {out} exists and is not empty")
-    parent = os.path.dirname(out)
-    try:
-        os.makedirs(parent, exist_ok=True)
-    except OSError as e:
-        raise BadInput(f"cannot create output directory {out}: {e.strerror or e}") from None
-    if not os.access(parent, os.W_OK):
-        raise BadInput(f"output directory {out} is not writable")
-    return out
-
-
 def _summary(metrics: dict) -> str:
     """One line of the headline metrics of a run."""
     d = metrics["depth"]
@@ -126,7 +112,8 @@ def cmd_launch(args) -> int:
     from auv_dive_msgs_py.node_common import as_float, check_mode
 
     from .faults import FaultSchedule
-    from .graph.launcher import CMD_TIMEOUT_S, check_out_dir
+    from .graph.launcher import CMD_TIMEOUT_S
+    from .rundir import check_out_dir
     from .session import run_graph_session
 
     check_mode(args.mode)
@@ -147,7 +134,8 @@ def cmd_report(args) -> int:
     from .bagio import log_from_bag
     from .figures import plot_run
     from .metrics import compute_metrics
-    from .session import rate_limit_of, write_json_atomic
+    from .rundir import write_json_atomic
+    from .session import rate_limit_of
 
     if not os.path.exists(args.bag):
         raise BadInput(f"no such bag: {args.bag}")

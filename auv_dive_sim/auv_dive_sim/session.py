@@ -1,28 +1,11 @@
 """A whole recorded run: bag, metrics.json and figures, written atomically."""
 from __future__ import annotations
 
-import json
 import os
-import shutil
-import tempfile
 
 from .metrics import compute_metrics
+from .rundir import Staging, write_json_atomic  # noqa: F401 - write_json_atomic: also imported from here
 from auv_dive_msgs_py.scenario import Scenario
-
-
-def write_json_atomic(path: str, obj) -> None:
-    """Write JSON to a temporary file in the same directory, then rename."""
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=d)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def rate_limit_of(sc: Scenario) -> float:
@@ -38,17 +21,10 @@ def run_inprocess(sc: Scenario, out: str, figures: bool = True) -> dict:
     from .runner import simulate
 
     os.makedirs(out, exist_ok=True)
-    # The bag is written in a hidden staging directory (keeping its name, which
-    # the rosbag2 layout repeats in the .mcap file name) and moved when complete.
-    staging = os.path.join(out, ".partial")
-    if os.path.exists(staging):
-        shutil.rmtree(staging)
-    os.makedirs(staging)
-    tmp_bag = os.path.join(staging, "bag")
-    with BagSink(tmp_bag, sc) as sink:
+    stage = Staging(out)
+    with BagSink(stage.bag, sc) as sink:
         log = simulate(sc, sink=sink)
-    os.replace(tmp_bag, os.path.join(out, "bag"))
-    os.rmdir(staging)
+    stage.commit()
     metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(sc))
     write_json_atomic(os.path.join(out, "metrics.json"), metrics)
     if figures:

@@ -28,7 +28,6 @@ from __future__ import annotations
 import contextlib
 import cProfile
 import gc
-import json
 import math
 import os
 import platform
@@ -40,6 +39,8 @@ import time
 from dataclasses import asdict
 
 import numpy as np
+
+from ..rundir import write_json_atomic, write_text_atomic
 
 SCHEMA = "auv-dive-bench/1"
 
@@ -726,15 +727,10 @@ def run_bench(quick: bool = False, out_dir: str | None = None) -> dict:
     plan = _plan(quick)
     series: dict = {}
     if out_dir is not None:   # fail before a long run, not after it
-        from auv_dive_msgs_py.errors import BadInput
+        from ..rundir import check_out_dir
 
-        out_dir = os.path.abspath(out_dir)
-        try:
-            os.makedirs(os.path.join(out_dir, "figures"), exist_ok=True)
-        except OSError as e:
-            raise BadInput(f"cannot create output directory {out_dir}: {e.strerror}") from None
-        if not os.access(out_dir, os.W_OK):
-            raise BadInput(f"output directory {out_dir} is not writable")
+        out_dir = check_out_dir(out_dir)
+        check_out_dir(os.path.join(out_dir, "figures"))
     result: dict = {"schema": SCHEMA, "quick": bool(quick), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     sections: dict = {}
     mark = [time.perf_counter()]
@@ -858,21 +854,9 @@ def _write_outputs(result: dict, out_dir: str, series: dict) -> dict:
     files["json"] = os.path.join(out_dir, "bench.json")
     files["markdown"] = os.path.join(out_dir, "bench.md")
     result["files"] = files
-    _write_atomic(files["json"], json.dumps(result, indent=2) + "\n")
-    _write_atomic(files["markdown"], bench_markdown_document(result))
+    write_json_atomic(files["json"], result)
+    write_text_atomic(files["markdown"], bench_markdown_document(result))
     return files
-
-
-def _write_atomic(path: str, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=os.path.dirname(path))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # ------------------------------------------------------------------ markdown

@@ -31,7 +31,6 @@ discovery settings are the caller's (never overridden).
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import threading
@@ -42,6 +41,7 @@ from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.node_common import check_mode
 from auv_dive_msgs_py.scenario import Scenario
 
+from ..rundir import Staging, check_out_dir
 from .ros2_shim import ShimError, run_command
 
 #: role -> (package, executable)
@@ -109,21 +109,6 @@ def _bad_input_line(path: str, exe: str) -> Optional[str]:
 CMD_TIMEOUT_S = 2.0
 
 
-def check_out_dir(out_dir: str) -> str:
-    """The run directory, created and proven writable now (BadInput otherwise)."""
-    import tempfile
-
-    out_dir = os.path.abspath(out_dir)
-    try:
-        os.makedirs(out_dir, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix='.probe-', dir=out_dir)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as e:
-        raise BadInput(f'cannot write to output directory {out_dir}: {e.strerror or e}') from None
-    return out_dir
-
-
 def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Optional[float] = None,
               extra_env: Optional[Dict[str, str]] = None, grace_s: float = 5.0,
               faults=None, cmd_timeout_s: float = CMD_TIMEOUT_S) -> dict:
@@ -145,13 +130,8 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     sched = faults if isinstance(faults, FaultSchedule) else FaultSchedule.parse(faults, sc.duration)
     cmd_timeout_s = as_float('cmd_timeout_s', cmd_timeout_s, positive=True)
     out_dir = check_out_dir(out_dir)
-    final_bag = os.path.join(out_dir, 'bag')
-    if os.path.exists(final_bag) and (not os.path.isdir(final_bag) or os.listdir(final_bag)):
-        raise BadInput(f'{final_bag} exists: choose another --out')
-    staging = os.path.join(out_dir, '.partial')
-    shutil.rmtree(staging, ignore_errors=True)
-    os.makedirs(staging)
-    tmp_bag = os.path.join(staging, 'bag')
+    stage = Staging(out_dir)
+    tmp_bag = stage.bag
     log_dir = os.path.join(out_dir, 'logs')
     os.makedirs(log_dir, exist_ok=True)
     params = write_params(os.path.join(out_dir, 'params.yaml'), sc, mode)
@@ -270,8 +250,7 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
         raise RuntimeError('graph run failed')
     if not os.path.isfile(os.path.join(tmp_bag, 'metadata.yaml')):
         raise RuntimeError(f'the recorder left no complete bag (log {logs["recorder"]})')
-    os.replace(tmp_bag, final_bag)
-    shutil.rmtree(staging, ignore_errors=True)
+    final_bag = stage.commit()
     return {'mode': mode, 'steps': sc.steps, 'bag': final_bag, 'params_file': params, 'logs': logs,
             'returncodes': rcs, 'wall_s': wall, 'faults': str(sched), 'kills': injected,
             **_bag_facts(final_bag)}

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import threading
@@ -328,17 +327,12 @@ def _rerun(plan: ReplayPlan, out: str, rate, timeout_s, retry_s, step_timeout_s,
     from ..bagio import SCENARIO_RECORD
     from .launcher import _stop, write_params
     from .ros2_shim import ShimError, run_command
-    from ..session import write_json_atomic
+    from ..rundir import Staging, write_json_atomic
 
     out = os.path.abspath(out)
-    final_bag = os.path.join(out, 'bag')
-    if os.path.exists(final_bag):
-        raise BadInput(f'{final_bag} exists: choose another --out')
     os.makedirs(out, exist_ok=True)
-    staging = os.path.join(out, '.partial')
-    shutil.rmtree(staging, ignore_errors=True)
-    os.makedirs(staging)
-    tmp_bag = os.path.join(staging, 'bag')
+    stage = Staging(out)
+    tmp_bag = stage.bag
     log_dir = os.path.join(out, 'logs')
     os.makedirs(log_dir, exist_ok=True)
     sc = plan.scenario
@@ -481,9 +475,8 @@ def _rerun(plan: ReplayPlan, out: str, rate, timeout_s, retry_s, step_timeout_s,
         if prev_term is not None:
             signal.signal(signal.SIGTERM, prev_term)
         if not ok:
-            shutil.rmtree(staging, ignore_errors=True)
-    os.replace(tmp_bag, final_bag)
-    shutil.rmtree(staging, ignore_errors=True)
+            stage.discard()
+    final_bag = stage.commit()
     from rclpy.serialization import deserialize_message
     diffs = {t: _max_diff(player.got[t], plan.recorded.get(t, {}), t, player.classes[t], deserialize_message)
              for t in plan.awaited}
@@ -593,6 +586,6 @@ def play_bag(bag: str, rate: float = 1.0, delay_s: float = 1.0, out: Optional[st
            'wall_s': wall, 'expected_wall_s': dur / rate,
            'late_ms_max': max(lag) * 1e3 if lag else 0.0, 'source_truncated': bool(summary.get('truncated'))}
     if out:
-        from ..session import write_json_atomic
+        from ..rundir import write_json_atomic
         write_json_atomic(os.path.join(out, 'replay.json'), res)
     return res
