@@ -1,0 +1,260 @@
+"""The simulator's side of the lockstep protocol (SPEC s4), without rclpy.
+
+``SimSession`` owns the plant and sensors of a scenario and the protocol state
+the sim node used to keep in itself: the sample index k, the commands received
+by stamp, the held command, the retry / timeout clock of the current sample,
+the measurement-fault schedule and the counts the 'complete' status reports.
+It never sleeps or reads a clock: the node passes ``now`` (monotonic seconds)
+in and publishes what the session returns, so the fault handling is unit-tested
+in milliseconds (tests/test_sim_session.py).
+
+One lockstep sample t_k = k Ts_ns, as the node drives it::
+
+    for f in s.kills_due(): announce f            # before y(k) goes out
+    smp = s.sample()                               # x(k), y(k) or None (dropped), fault diagnostics
+    publish /clock, y, x;  s.start_wait(now)
+    while s.waiting():                             # no command stamped t_k yet
+        spin;  a = s.poll(now)                     # None, or a retry (send y(k) again) / timeout (hold)
+    t_ns, wave = s.step()                          # apply u(k) (or the held one) over [t_k, t_k+1)
+
+Realtime: ``s.step_latest()`` applies the latest command received instead.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Set
+
+import numpy as np
+
+from auv_dive_msgs_py import contract as C
+from auv_dive_msgs_py.errors import BadInput
+
+from ..faults import FaultSchedule, apply_measurement_fault
+
+#: Diagnostic levels (the values of diagnostic_msgs/DiagnosticStatus).
+OK, WARN, ERROR = 0, 1, 2
+ROLES = ('observer', 'mpc', 'recorder')
+#: Topics whose per-step count the recorder must have before it stops.
+SIM_TOPICS = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH)
+LOOP_TOPICS = (C.STATE_ESTIMATE, C.ELEVATOR_CMD, C.MPC_DIAGNOSTICS, C.OBSERVER_DIAGNOSTICS)
+
+_FAULT_WHAT = {'nan-measurement': 'NaN depth and pitch', 'drop-measurement': 'nothing (dropped)',
+               'stale-measurement': 'the last good reading (frozen sensor)',
+               'spike-measurement': 'a spike (depth + 10 m, pitch + 45 deg)'}
+
+
+@dataclass
+class Diag:
+    """One /auv/sim/diagnostics status to publish."""
+
+    t_ns: int
+    level: int
+    message: str
+    values: Optional[dict] = None
+
+
+@dataclass
+class Sample:
+    """What the sim publishes at t_k: x(k), y(k) (None: dropped by a fault) and the statuses."""
+
+    k: int
+    t_ns: int
+    x: np.ndarray
+    y: Optional[np.ndarray]
+    diags: List[Diag] = field(default_factory=list)
+
+
+@dataclass
+class Kill:
+    """A kill fault due now: the stdout line the launcher acts on, and its status."""
+
+    spec: str
+    line: str
+    diag: Diag
+
+
+@dataclass
+class Action:
+    """What ``poll`` asks of the node: 'retry' (send y(k) again) or 'timeout' (hold and go on)."""
+
+    kind: str
+    diag: Diag
+
+
+def _none_or(s) -> str:
+    """'' for an empty / 'none' / '[]' parameter, else the text without brackets."""
+    s = '' if s is None or str(s).strip().lower() in ('', 'none', '[]') else str(s)
+    return s.strip('[]')
+
+
+def parse_roles(wait_for) -> Set[str]:
+    """The ``wait_for`` parameter ('observer,mpc,recorder', or none) as a set; BadInput for unknown names."""
+    roles = [r.strip() for r in _none_or(wait_for).split(',') if r.strip()]
+    bad = [r for r in roles if r not in ROLES]
+    if bad:
+        raise BadInput(f"wait_for: unknown node(s) {', '.join(map(repr, bad))} "
+                       f"(choose from {', '.join(ROLES)})")
+    return set(roles)
+
+
+def parse_fault_param(faults, duration: float) -> FaultSchedule:
+    """The ``faults`` parameter ('KIND@T[:DUR],...' or none) as a schedule; BadInput naming the parameter."""
+    try:
+        return FaultSchedule.parse(_none_or(faults), duration=duration)
+    except BadInput as e:
+        raise BadInput(f'faults: {e}') from None
+
+
+class SimSession:
+    """Plant, sensors and the lockstep bookkeeping of one sim run (no rclpy, no clock)."""
+
+    def __init__(self, sc, plant, sensors, faults: Optional[FaultSchedule] = None,
+                 cmd_timeout_s: float = 0.5, retry_s: float = 0.1):
+        self.sc = sc
+        self.plant, self.sensors = plant, sensors
+        self.faults = faults if faults is not None else FaultSchedule.parse('', duration=sc.duration)
+        self.cmd_timeout_s, self.retry_s = cmd_timeout_s, retry_s
+        self.Ts_ns, self.K = sc.Ts_ns, sc.steps
+        self.k = 0
+        self.cmds: Dict[int, float] = {}   # t_ns -> delta (lockstep)
+        self.u_held = 0.0                  # the command applied over the last sample
+        self.u_latest, self.u_latest_t = 0.0, -1   # latest command by stamp (realtime hold)
+        self.n_cmd_stamps: Set[int] = set()
+        self.n_pub = {t: 0 for t in SIM_TOPICS}
+        self.timeouts = self.retries = 0
+        self.injected: List[str] = []
+        self.fault_now = None              # the measurement fault of the current sample
+        self.y_good = None                 # last reading published without a fault (stale source)
+        self._y_sent = False
+        self._gave_up = False
+        self._t_retry = self._t_give_up = 0.0
+        self._t_wait = 0.0
+
+    @property
+    def t_ns(self) -> int:
+        return self.k * self.Ts_ns
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.K
+
+    # --- inputs ---------------------------------------------------------------------
+    def on_command(self, t_ns: int, u: float) -> None:
+        """An elevator command stamped t_ns (a repeated stamp overwrites: the same answer again)."""
+        self.cmds[t_ns] = u
+        self.n_cmd_stamps.add(t_ns)
+        if t_ns >= self.u_latest_t:
+            self.u_latest, self.u_latest_t = u, t_ns
+
+    # --- one sample -----------------------------------------------------------------
+    def kills_due(self) -> List[Kill]:
+        """Kill faults whose time falls in (t_{k-1}, t_k]; each is counted as injected."""
+        if not self.faults:
+            return []
+        t_ns = self.t_ns
+        t_prev = (self.k - 1) * self.Ts_ns if self.k else -1
+        out = []
+        for f in self.faults.kills_due(t_prev, t_ns):
+            line = f'sim_node: inject {f.spec()} at t = {t_ns / 1e9:.3f} s'
+            diag = Diag(t_ns, WARN, f'fault {f.spec()} injected at t = {t_ns / 1e9:.3f} s: the launcher '
+                        f'kills the {f.kind[5:]} node and restarts it {f.dur:g} s (wall) later',
+                        {'fault': f.kind, 'spec': f.spec(), 'phase': 'begin'})
+            self.injected.append(f.spec())
+            out.append(Kill(f.spec(), line, diag))
+        return out
+
+    def sample(self) -> Sample:
+        """x(k) and y(k) under the fault schedule; counts what the node publishes once per sample."""
+        t_ns = self.t_ns
+        x = self.plant.x
+        y = self.sensors.measure(x)
+        smp = Sample(self.k, t_ns, x, None)
+        smp.y = self._faulted_y(t_ns, y, smp.diags)
+        self.n_pub[C.CLOCK] += 1
+        self.n_pub[C.GROUND_TRUTH] += 1
+        if smp.y is not None:
+            self.n_pub[C.MEASUREMENT] += 1
+        self._y_sent = smp.y is not None
+        return smp
+
+    def _faulted_y(self, t_ns, y, diags: List[Diag]):
+        f = self.faults.measurement_fault(t_ns) if self.faults else None
+        if f is not self.fault_now:
+            if self.fault_now is not None:
+                diags.append(Diag(t_ns, WARN, f'fault {self.fault_now.spec()} ended at t = {t_ns / 1e9:.3f} s',
+                                  {'fault': self.fault_now.kind, 'spec': self.fault_now.spec(), 'phase': 'end'}))
+            if f is not None:
+                diags.append(Diag(t_ns, WARN, f'fault {f.spec()} injected at t = {t_ns / 1e9:.3f} s: '
+                                  f'{C.MEASUREMENT} carries {_FAULT_WHAT[f.kind]} until t = {f.t_end:g} s',
+                                  {'fault': f.kind, 'spec': f.spec(), 'phase': 'begin'}))
+                self.injected.append(f.spec())
+            self.fault_now = f
+        out = apply_measurement_fault(f, y, self.y_good)
+        if f is None:
+            self.y_good = np.array(y, float)
+        return None if out is None else np.asarray(out, float)
+
+    def start_wait(self, now: float) -> None:
+        """y(k) went out at ``now``: start the retry and hold clocks."""
+        self._gave_up = False
+        self._t_wait = now
+        self._t_retry, self._t_give_up = now + self.retry_s, now + self.cmd_timeout_s
+
+    def waiting(self) -> bool:
+        """True while the command stamped t_k is due (a dropped y(k) gets no answer: not waited for)."""
+        return self._y_sent and not self._gave_up and self.t_ns not in self.cmds
+
+    def poll(self, now: float) -> Optional[Action]:
+        """After a spin: give up (hold u(k-1)) past cmd_timeout_s, send y(k) again every retry_s."""
+        t_ns, k, u_held = self.t_ns, self.k, self.u_held
+        if now > self._t_give_up:
+            self.timeouts += 1
+            self._gave_up = True
+            return Action('timeout', Diag(t_ns, WARN, f'no command for t = {t_ns / 1e9:.3f} s within '
+                                          f'{self.cmd_timeout_s:g} s: holding {u_held!r} rad',
+                                          {'k': k, 'held': u_held, 'fault': 'cmd_timeout'}))
+        if now > self._t_retry:
+            self.retries += 1
+            self._t_retry = now + self.retry_s
+            # 'held' first: a restarting MPC takes u(k-1) from it
+            return Action('retry', Diag(t_ns, WARN, f'no command for t = {t_ns / 1e9:.3f} s after '
+                                        f'{now - self._t_give_up + self.cmd_timeout_s:.2f} s: y(k) sent again, '
+                                        f'holding {u_held!r} rad meanwhile',
+                                        {'k': k, 'held': u_held, 'fault': 'cmd_retry'}))
+        return None
+
+    def step(self):
+        """Apply u(k) (the held command if none came) over [t_k, t_k+1); (t_k, wave [Z, M] of the step)."""
+        t_ns = self.t_ns
+        u = self.cmds.pop(t_ns, self.u_held)
+        self.plant.step(u)
+        self.u_held = u
+        for t in [t for t in self.cmds if t < t_ns]:  # late copies of old commands
+            del self.cmds[t]
+        return self._advance(t_ns)
+
+    def step_latest(self):
+        """Realtime tick: apply the latest command received (zero-order hold); (t_k, wave)."""
+        t_ns = self.t_ns
+        self.plant.step(self.u_latest)
+        return self._advance(t_ns)
+
+    def _advance(self, t_ns):
+        self.n_pub[C.WAVE_WRENCH] += 1
+        self.k += 1
+        return t_ns, np.array(self.plant.last_wave, float)
+
+    # --- the end --------------------------------------------------------------------
+    def completion(self, mode: str, wall: float, extra: Optional[dict] = None) -> Diag:
+        """The final status: 'complete' (all K samples) or 'stopped', with the counts to expect."""
+        done = self.k
+        expect = {f'expect:{t}': self.n_pub[t] for t in SIM_TOPICS}
+        if mode == 'lockstep':
+            n_loop = len([t for t in self.n_cmd_stamps if t < done * self.Ts_ns])
+            expect.update({f'expect:{t}': n_loop for t in LOOP_TOPICS})
+        values = {'complete': done == self.K, 'steps': done, 'timeouts': self.timeouts,
+                  'retries': self.retries, 'wall_s': wall,
+                  'steps_per_s': done / wall if wall > 0 else 0.0,
+                  'faults_injected': ','.join(self.injected), **(extra or {}), **expect}
+        level = OK if (done == self.K and not self.timeouts) else WARN
+        return Diag(done * self.Ts_ns, level, 'complete' if done == self.K else 'stopped', values)
