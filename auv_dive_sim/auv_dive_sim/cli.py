@@ -13,6 +13,7 @@ import sys
 
 from auv_dive_msgs_py.errors import BadInput
 
+from auv_dive_msgs_py.model import PRESETS
 from auv_dive_msgs_py.scenario import CONTROLLERS, GAINS, OBSERVERS, TUNINGS, Scenario
 
 from .rundir import check_new_out as _check_out
@@ -30,32 +31,69 @@ def _print_json(obj) -> None:
     sys.stdout.write("\n")
 
 
+#: Scenario field -> (flag, help, choices) where the flag is not --snake-to-kebab of the field
+#: or a help text says more than the name.  Types and defaults always come from the Scenario
+#: dataclass; a field not listed here gets --field-name (or its ``metadata`` flag/help/choices).
+SCENARIO_FLAGS = {
+    "case": (None, "1 = no waves, 2 = waves", (1, 2)),
+    "observer": (None, None, OBSERVERS),
+    "controller": (None, None, CONTROLLERS),
+    "tuning": (None, None, TUNINGS),
+    "plant": (None, None, PRESETS),
+    "duration": (None, "seconds", None),
+    "seed": (None, "wave/noise seed", None),
+    "Ts": ("--ts", "sampling period, s (the paper plant needs 0.01)", None),
+    "Hs": ("--hs", "significant wave height, m", None),
+    "beta_deg": ("--beta", "wave heading, deg", None),
+    "n_waves": (None, "wave components", None),
+    "z_ref": ("--depth-ref", "depth setpoint, m", None),
+    "theta_ref_deg": ("--pitch-ref", "pitch setpoint, deg", None),
+    "sigma_z": (None, "depth sensor noise std, m", None),
+    "sigma_theta_deg": ("--sigma-theta", "pitch sensor noise std, deg", None),
+    "observer_gain": (None, "auto = printed G with --tuning paper, synthesised otherwise", GAINS),
+}
+
+
+def _bool(s: str) -> bool:
+    v = str(s).strip().lower()
+    if v in ("1", "true", "yes", "on"):
+        return True
+    if v in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"{s!r} is not true or false")
+
+
+def scenario_flags(cls=Scenario) -> list:
+    """(flag, field name, type, default, choices, help) for every field of the Scenario dataclass, in order."""
+    import dataclasses
+    import typing
+
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        flag, hlp, choices = SCENARIO_FLAGS.get(f.name, (None, None, None))
+        flag = flag or f.metadata.get("flag") or "--" + f.name.replace("_", "-").lower()
+        hlp = hlp or f.metadata.get("help") or f.name.replace("_", " ")
+        choices = choices or f.metadata.get("choices")
+        typ = hints.get(f.name, str)
+        typ = _bool if typ is bool else typ if typ in (int, float) else str
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        out.append((flag, f.name, typ, default, choices, hlp))
+    return out
+
+
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--case", type=int, default=2, help="1 = no waves, 2 = waves (default 2)")
-    p.add_argument("--observer", default="nroo", help=f"{'|'.join(OBSERVERS)} (default nroo)")
-    p.add_argument("--controller", default="mpc-nmol", help=f"{'|'.join(CONTROLLERS)} (default mpc-nmol)")
-    p.add_argument("--tuning", default="default", help=f"{'|'.join(TUNINGS)} (default default)")
-    p.add_argument("--plant", default="remus", help="paper|remus (default remus)")
-    p.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
-    p.add_argument("--seed", type=int, default=0, help="wave/noise seed (default 0)")
-    p.add_argument("--hs", type=float, default=0.88, dest="Hs", help="significant wave height, m (default 0.88)")
-    p.add_argument("--beta", type=float, default=45.0, dest="beta_deg", help="wave heading, deg (default 45)")
-    p.add_argument("--n-waves", type=int, default=271, dest="n_waves", help="wave components (default 271)")
-    p.add_argument("--depth-ref", type=float, default=5.0, dest="z_ref", help="depth setpoint, m (default 5)")
-    p.add_argument("--pitch-ref", type=float, default=0.0, dest="theta_ref_deg", help="pitch setpoint, deg (default 0)")
-    p.add_argument("--sigma-z", type=float, default=0.0, dest="sigma_z", help="depth sensor noise std, m")
-    p.add_argument("--sigma-theta", type=float, default=0.0, dest="sigma_theta_deg", help="pitch sensor noise std, deg")
-    p.add_argument("--observer-gain", default="auto", dest="observer_gain",
-                   help=f"{'|'.join(GAINS)}: auto = printed G with --tuning paper, synthesised otherwise")
+    for flag, name, typ, default, choices, hlp in scenario_flags():
+        pre = f"{'|'.join(map(str, choices))}: " if choices else ""
+        # choices are checked by Scenario (one BadInput line naming the value), not by argparse
+        p.add_argument(flag, type=typ, default=default, dest=name, help=f"{pre}{hlp} (default {default:g})"
+                       if isinstance(default, float) else f"{pre}{hlp} (default {default})")
 
 
 def _scenario(args) -> Scenario:
-    return Scenario(
-        case=args.case, observer=args.observer, controller=args.controller, tuning=args.tuning,
-        plant=args.plant, duration=args.duration, seed=args.seed, Hs=args.Hs, beta_deg=args.beta_deg,
-        n_waves=args.n_waves, z_ref=args.z_ref, theta_ref_deg=args.theta_ref_deg, sigma_z=args.sigma_z,
-        sigma_theta_deg=args.sigma_theta_deg, observer_gain=args.observer_gain,
-    )
+    import dataclasses
+
+    return Scenario(**{f.name: getattr(args, f.name) for f in dataclasses.fields(Scenario)})
 
 
 def cmd_model(args) -> int:
