@@ -62,6 +62,16 @@ def build_plant(sc: Scenario):
     return plant, sensors
 
 
+def _check_plant(plant) -> None:
+    from auv_dive_msgs_py.errors import BadInput
+
+    from .physics.protocol import Plant
+
+    if not isinstance(plant, Plant):
+        missing = [m for m in ("x", "delta", "last_wave", "reset", "step") if not hasattr(plant, m)]
+        raise BadInput(f"plant {type(plant).__name__} lacks {', '.join(missing)} (see auv_dive_sim.physics.protocol.Plant)")
+
+
 def build_observer(sc: Scenario):
     """The estimator of a scenario, or None for --observer truth."""
     if sc.observer == "truth":
@@ -77,9 +87,20 @@ def build_controller(sc: Scenario):
     return make_controller(sc.controller, get_model(sc.plant, sc.Ts), tuning=sc.tuning)
 
 
-def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
-    """Run the closed loop of `sc` in process; `sink` (a BagSink) records the topics."""
-    plant, sensors = build_plant(sc)
+def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
+    """Run the closed loop of `sc` in process and return its RunLog.
+
+    ``plant``: the vehicle (any object with the physics.protocol.Plant
+    members, stepped once per sc.Ts; default: the scenario's built-in plant
+    with its waves); ``sink`` (a BagSink) records the topics; ``progress(k, K)``
+    is called every 1000 steps.  The observer and controller are the
+    scenario's, designed on the model of ``sc.plant``.
+    """
+    builtin, sensors = build_plant(sc)
+    if plant is None:
+        plant = builtin
+    else:
+        _check_plant(plant)
     observer = build_observer(sc)
     controller = build_controller(sc)
     ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
