@@ -71,7 +71,7 @@ def test_core_entries_are_finite_and_positive(bench):
         assert _positive(r["observer_step_us"][kind]["median"]), r["observer_step_us"][kind]
     assert _positive(r["inprocess_steps_per_s"]["median"])
     wr = r["inprocess_steps_per_s"]["with_recording"]
-    assert "skipped" in wr or _positive(wr["median"])
+    assert _positive(wr["median"]), wr
 
 
 def test_qp_solvers_agree_on_the_same_instances(bench):
@@ -87,17 +87,16 @@ def test_qp_solvers_agree_on_the_same_instances(bench):
     assert q["solvers"]["clarabel"]["max_abs_du_vs_daqp"] < 1e-4
 
 
-def test_nmpc_and_graph_entries_are_numbers_or_skipped(bench):
+def test_nmpc_and_graph_entries_are_numbers(bench):
     r, _ = bench
     nm = r["nmpc_step_us"]
-    assert "skipped" in nm or (_positive(nm["median"]) and _positive(nm["ratio_to_mpc_nmol"]))
+    assert _positive(nm["median"]) and _positive(nm["ratio_to_mpc_nmol"]), nm
     lock = r["lockstep_steps_per_s"]
-    assert "skipped" in lock or _positive(lock["median"]), lock
+    assert _positive(lock["median"]), lock
     rt = r["realtime"]
-    if "skipped" not in rt:
-        assert 0.0 <= rt["deadline_miss_fraction"] <= 1.0
-        assert rt["deadlines_checked"] > 0
-        assert math.isfinite(rt["period_jitter_p99_ms"]) and rt["period_jitter_p99_ms"] >= 0
+    assert 0.0 <= rt["deadline_miss_fraction"] <= 1.0
+    assert rt["deadlines_checked"] > 0
+    assert math.isfinite(rt["period_jitter_p99_ms"]) and rt["period_jitter_p99_ms"] >= 0
     assert r["dds"]["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
 
 
@@ -140,3 +139,60 @@ def test_files_written(bench):
     assert "MPC-NMOL step, median" in table and "acados" in table
     assert "| Quantity" in (out / "bench.md").read_text()
     json.dumps(r)  # the CLI prints it as JSON
+
+
+def _skipped_paths(d, path=()):
+    if isinstance(d, dict):
+        if "skipped" in d:
+            yield path
+        for k, v in d.items():
+            yield from _skipped_paths(v, path + (k,))
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            yield from _skipped_paths(v, path + (i,))
+
+
+def test_only_outside_solvers_may_be_skipped(bench):
+    r, _ = bench
+    allowed = {("qp_us", "solvers", "osqp"), ("qp_us", "solvers", "clarabel")}
+    # the scaling rows may report a horizon the controller rejects (BadInput), nothing else
+    bad = [p for p in _skipped_paths(r) if p not in allowed
+           and not (p[0] == "mpc_scaling" and r["mpc_scaling"][p[1]][p[2]]["skipped"].startswith("BadInput"))]
+    assert bad == [], bad
+
+
+def _one_qp():
+    import numpy as np
+
+    from auv_dive_mpc import TUNINGS, make_controller
+    from auv_dive_msgs_py.model import get_model
+
+    ctrl = make_controller("mpc-nmol", get_model("remus", 0.01), tuning="default")
+    qp, cons, _pred, _free = ctrl.build_qp(np.array([0.0, 0.0, 0.0, 0.0]), np.array([5.0, 0.0]))
+    lam = ctrl.lam_full[cons.index].copy()
+    return [(qp.E, qp.F, qp.M, qp.gamma, lam)], TUNINGS["default"]
+
+
+def test_a_failing_outside_solver_is_reported_and_ours_raises(monkeypatch):
+    import auv_dive_mpc.hildreth as H
+    from auv_dive_sim.bench import solvers
+
+    inst, cfg = _one_qp()
+    plan = {"qp_instances": 1, "qp_passes": 1}
+
+    def broken():
+        def solve(E, F, M, g):
+            raise RuntimeError("solver crashed")
+        return solve, "broken"
+
+    monkeypatch.setattr(solvers, "_osqp_solver", broken)
+    out = solvers._bench_qp(inst, cfg, plan, {})
+    assert out["solvers"]["osqp"] == {"skipped": "RuntimeError: solver crashed"}
+    assert _positive(out["solvers"]["hildreth_warm"]["median"])
+
+    def hildreth_fails(*a, **k):
+        raise FloatingPointError("hildreth broke")
+
+    monkeypatch.setattr(H, "hildreth", hildreth_fails)
+    with pytest.raises(FloatingPointError, match="hildreth broke"):
+        solvers._bench_qp(inst, cfg, plan, {})

@@ -25,10 +25,8 @@ the current numbers: re-run it after any change.
 """
 from __future__ import annotations
 
-import contextlib
 import cProfile
 import gc
-import math
 import os
 import platform
 import pstats
@@ -40,30 +38,13 @@ from dataclasses import asdict
 
 import numpy as np
 
-from ..rundir import write_json_atomic, write_text_atomic
+from auv_dive_msgs_py.errors import BadInput
+
+from .report import _skip, _stats, _targets, _write_outputs
+from .solvers import _bench_qp
 
 SCHEMA = "auv-dive-bench/1"
 
-#: Goals of the benchmark issue: name -> (op, value, unit, what).
-TARGETS = {
-    "mpc_nmol_step_median_us": ("<=", 200.0, "us", "MPC-NMOL step, median"),
-    "mpc_nmol_step_p99_us": ("<=", 1000.0, "us", "MPC-NMOL step, p99"),
-    "nmpc_over_mpc_nmol": (">=", 50.0, "x", "NMPC / MPC-NMOL step time (medians, same states)"),
-    "nroo_step_median_us": ("<=", 100.0, "us", "NROO update, median"),
-    "foo_step_median_us": ("<=", 100.0, "us", "FOO update, median"),
-    "inprocess_steps_per_s": (">=", 2000.0, "steps/s", "in-process closed loop with waves"),
-    "lockstep_steps_per_s": (">=", 400.0, "steps/s", "node graph, lockstep"),
-    "realtime_deadline_miss_fraction": ("<=", 0.01, "", "node graph, real time: missed deadlines"),
-}
-
-#: Peers measured elsewhere (4-state diving problem, 2 vCPU): context, not ours.
-PEERS = {
-    "mpc_nmol_step_median_us": "acados SQP-RTI from Python: 200-350 us/step",
-    "mpc_nmol_step_p99_us": "acados SQP-RTI from Python: 200-350 us/step",
-    "nmpc_step_median_us": "CasADi + IPOPT NMPC, N = 30: 7-14 ms/step",
-    "qp_hildreth_median_us": "exact active set (quadprog, DAQP), 2 vars x 68 rows: ~13 us",
-    "qp_daqp_median_us": "exact active set (quadprog, DAQP), 2 vars x 68 rows: ~13 us",
-}
 
 #: How much of everything to do: (quick, full).
 _PLAN = {
@@ -88,27 +69,6 @@ _PLAN = {
 
 def _plan(quick: bool) -> dict:
     return {k: v[0] if quick else v[1] for k, v in _PLAN.items()}
-
-
-# ---------------------------------------------------------------- statistics
-def _stats(us) -> dict:
-    a = np.asarray(us, float).ravel()
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return {"n": 0}
-    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
-            "mean": float(a.mean()), "min": float(a.min()), "max": float(a.max()), "n": int(a.size)}
-
-
-def _met(op: str, target: float, measured) -> bool | None:
-    if measured is None or not math.isfinite(measured):
-        return None
-    return bool(measured <= target) if op == "<=" else bool(measured >= target)
-
-
-def _skip(e: BaseException) -> dict:
-    msg = str(e).strip().splitlines()[0] if str(e).strip() else ""
-    return {"skipped": f"{type(e).__name__}: {msg}"[:300]}
 
 
 # --------------------------------------------------------------- environment
@@ -277,14 +237,11 @@ def _bench_mpc(log, model, ref, plan) -> tuple[dict, dict, list]:
         build[k] = (time.perf_counter_ns() - t0) / 1e3
     # The same step with the exact QP solver instead of Hildreth (a what-if, same states).
     variants = {}
-    try:
-        alt = make_controller("mpc-nmol", model, tuning="default", qp_solver="daqp")
-        t_alt, i_alt = _replay_steps(alt, log.xhat, log.delta_cmd, ref, idx, 1)
-        variants["qp_solver=daqp"] = {**_stats(t_alt), "fallback_steps": int(i_alt["fallback_steps"]),
-                                      "max_abs_delta_diff_to_run_rad":
-                                          float(np.max(np.abs(i_alt["deltas"] - log.delta_cmd)))}
-    except Exception as e:  # noqa: BLE001
-        variants["qp_solver=daqp"] = _skip(e)
+    alt = make_controller("mpc-nmol", model, tuning="default", qp_solver="daqp")
+    t_alt, i_alt = _replay_steps(alt, log.xhat, log.delta_cmd, ref, idx, 1)
+    variants["qp_solver=daqp"] = {**_stats(t_alt), "fallback_steps": int(i_alt["fallback_steps"]),
+                                  "max_abs_delta_diff_to_run_rad":
+                                      float(np.max(np.abs(i_alt["deltas"] - log.delta_cmd)))}
     it = info["iterations"]
     out = {
         **_stats(times),
@@ -330,135 +287,6 @@ def _bench_nmpc(log, model, ref, plan, nmol_per_state, series: dict) -> dict:
     return out
 
 
-# ------------------------------------------------------------------------ QP
-def _osqp_solver():
-    import osqp
-    import scipy.sparse as sp
-
-    def solve(E, F, M, gamma):
-        P = sp.csc_matrix(np.triu(E))
-        A = sp.csc_matrix(M)
-        s = osqp.OSQP()
-        s.setup(P, F, A, np.full(len(gamma), -np.inf), gamma, verbose=False, eps_abs=1e-9,
-                eps_rel=1e-9, polishing=False, max_iter=20000)
-        r = s.solve(raise_error=False)   # an infeasible instance is reported, not raised
-        return np.asarray(r.x, float)
-    return solve, f"osqp {osqp.__version__} (setup + solve per instance, eps 1e-9, no polishing)"
-
-
-def _clarabel_solver():
-    import clarabel
-    import scipy.sparse as sp
-
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-
-    def solve(E, F, M, gamma):
-        P = sp.csc_matrix(np.triu(E))
-        A = sp.csc_matrix(M)
-        s = clarabel.DefaultSolver(P, F, A, gamma, [clarabel.NonnegativeConeT(len(gamma))], settings)
-        return np.asarray(s.solve().x, float)
-    return solve, f"clarabel {clarabel.__version__} (new solver per instance, default tolerances)"
-
-
-def _daqp_raw_solver():
-    import daqp
-
-    def solve(E, F, M, gamma):
-        m = len(gamma)
-        x, _f, _flag, _info = daqp.solve(np.ascontiguousarray(E), np.ascontiguousarray(F),
-                                         np.ascontiguousarray(M), np.ascontiguousarray(gamma),
-                                         np.full(m, -1e30), np.zeros(m, dtype=np.int32))
-        return np.asarray(x, float)
-    return solve, "daqp.solve (C library, default settings)"
-
-
-def _bench_qp(instances, cfg, plan, series: dict) -> dict:
-    from auv_dive_mpc.hildreth import hildreth, solve_exact
-
-    n_all = len(instances)
-    take = np.unique(np.linspace(0, n_all - 1, min(plan["qp_instances"], n_all)).astype(int))
-    inst = [instances[i] for i in take]
-    mi, tol = cfg.hildreth_max_iter, cfg.hildreth_tol
-    solvers = {
-        "hildreth_warm": (lambda E, F, M, g, lam: hildreth(E, F, M, g, lam, mi, tol).u,
-                          "auv_dive_mpc.hildreth, warm-started with the run's multipliers (as the controller)"),
-        "hildreth_cold": (lambda E, F, M, g, lam: hildreth(E, F, M, g, None, mi, tol).u,
-                          "auv_dive_mpc.hildreth, cold start"),
-        "daqp_wrapper": (lambda E, F, M, g, lam: solve_exact(E, F, M, g).u,
-                         "auv_dive_mpc.hildreth.solve_exact (DAQP, eps_prox 0, primal_tol 1e-12)"),
-    }
-    for name, make in (("daqp", _daqp_raw_solver), ("osqp", _osqp_solver), ("clarabel", _clarabel_solver)):
-        try:
-            f, desc = make()
-            solvers[name] = ((lambda f: lambda E, F, M, g, lam: f(E, F, M, g))(f), desc)
-        except Exception as e:  # noqa: BLE001 - a missing solver is reported, not fatal
-            solvers[name] = (None, _skip(e)["skipped"])
-    # Reference minimisers: DAQP through the project's wrapper.
-    ref_res = [solve_exact(E, F, M, g) for (E, F, M, g, _l) in inst]
-    ref_u = [r.u for r in ref_res]
-    # Compare minimisers only where DAQP proves the QP feasible (an infeasible QP has none).
-    feasible = np.array([r.status == "optimal" for r in ref_res])
-    active = np.array([float(np.max(M @ (-np.linalg.solve(E, F)) - g)) > 1e-12 for (E, F, M, g, _l) in inst])
-    out = {"instances": len(inst), "of_steps": n_all,
-           "variables": int(inst[0][0].shape[0]) if inst else 0,
-           "rows": _stats([M.shape[0] for (_E, _F, M, _g, _l) in inst]),
-           "constrained_fraction": float(active.mean()) if inst else 0.0,
-           "infeasible_instances": int(np.count_nonzero(~feasible)),
-           "note": "constrained = the unconstrained minimiser violates M du <= gamma; differences "
-                   "to DAQP over the feasible instances only",
-           "passes": plan["qp_passes"], "solvers": {}}
-    for name, (fn, desc) in solvers.items():
-        if fn is None:
-            out["solvers"][name] = {"skipped": desc}
-            continue
-        try:
-            with _quiet_stdout():
-                out["solvers"][name] = _time_solver(fn, desc, inst, ref_u, feasible, active, plan, series, name)
-        except Exception as e:  # noqa: BLE001
-            out["solvers"][name] = _skip(e)
-    return out
-
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Silence fd 1 (C libraries may print even when told not to) so `--json` stays clean."""
-    import sys
-
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
-def _time_solver(fn, desc, inst, ref_u, feasible, active, plan, series, name) -> dict:
-    """Per-instance times of one solver (warm-up on 20 instances) and its distance to DAQP."""
-    for (E, F, M, g, lam) in inst[:20]:          # warm-up
-        fn(E, F, M, g, lam)
-    t = np.empty((plan["qp_passes"], len(inst)))
-    err = 0.0
-    n_off = 0
-    for p in range(plan["qp_passes"]):
-        gc.collect()
-        for j, (E, F, M, g, lam) in enumerate(inst):
-            t0 = time.perf_counter_ns()
-            u = fn(E, F, M, g, lam)
-            t[p, j] = (time.perf_counter_ns() - t0) / 1e3
-            if p == 0 and feasible[j]:
-                e = float(np.max(np.abs(u - ref_u[j])))
-                err = max(err, e)
-                n_off += e > 1e-6
-    if name in ("hildreth_warm", "daqp", "osqp", "clarabel"):
-        series[f"QP {name}"] = t
-    return {**_stats(t), "constrained": _stats(t[:, active]) if active.any() else {"n": 0},
-            "max_abs_du_vs_daqp": err, "instances_off_by_1e-6": int(n_off), "solver": desc}
-
-
 # ----------------------------------------------------------------- observers
 def _bench_observers(log, sc, model, plan, series: dict) -> dict:
     from auv_dive_observer import make_observer
@@ -468,29 +296,26 @@ def _bench_observers(log, sc, model, plan, series: dict) -> dict:
     u_prev = np.concatenate([[0.0], log.delta_cmd[:-1]])
     ys = [np.array(y) for y in log.y]
     for kind in ("nroo", "foo"):
-        try:
-            obs = make_observer(kind, model, method=sc.gain_method)
-            t = np.empty((plan["observer_passes"], K))
-            for p in range(-1, plan["observer_passes"]):
-                obs.reset()
-                gc.collect()
-                for k in range(K):
-                    y, u = ys[k], float(u_prev[k])
-                    t0 = time.perf_counter_ns()
-                    xh = obs.update(y, u)
-                    t1 = time.perf_counter_ns()
-                    if p >= 0:
-                        t[p, k] = (t1 - t0) / 1e3
-                    elif kind == sc.observer and k == K - 1:
-                        xh_last = np.asarray(xh, float)
-            series[f"{kind.upper()} update"] = t
-            entry = {**_stats(t), "states": K, "passes": plan["observer_passes"],
-                     "gain": sc.gain_method}
-            if kind == sc.observer:
-                entry["replay_max_abs_diff"] = float(np.max(np.abs(xh_last - log.xhat[-1])))
-            out[kind] = entry
-        except Exception as e:  # noqa: BLE001
-            out[kind] = _skip(e)
+        obs = make_observer(kind, model, method=sc.gain_method)
+        t = np.empty((plan["observer_passes"], K))
+        for p in range(-1, plan["observer_passes"]):
+            obs.reset()
+            gc.collect()
+            for k in range(K):
+                y, u = ys[k], float(u_prev[k])
+                t0 = time.perf_counter_ns()
+                xh = obs.update(y, u)
+                t1 = time.perf_counter_ns()
+                if p >= 0:
+                    t[p, k] = (t1 - t0) / 1e3
+                elif kind == sc.observer and k == K - 1:
+                    xh_last = np.asarray(xh, float)
+        series[f"{kind.upper()} update"] = t
+        entry = {**_stats(t), "states": K, "passes": plan["observer_passes"],
+                 "gain": sc.gain_method}
+        if kind == sc.observer:
+            entry["replay_max_abs_diff"] = float(np.max(np.abs(xh_last - log.xhat[-1])))
+        out[kind] = entry
     return out
 
 
@@ -513,75 +338,22 @@ def _bench_scaling(log, model, ref, plan) -> dict:
             # Move blocking shrinks where Nu blocks would not fit in the horizon.
             block = max(1, min(base.move_block, Np // Nu))
             row = {"Np": Np, "Nu": Nu, "move_block": block}
-            try:
+            try:   # a horizon the controller rejects (e.g. Np < Nu * move_block) is reported
                 ctrl = make_controller("mpc-nmol", model, tuning="default", Np=Np, Nu=Nu, move_block=block)
-                per = _probe_step_cost(ctrl, log, ref)
-                n = int(np.clip(plan["scaling_budget_s"] / max(per, 1e-7), 10, 2000))
-                idx = _windows(K, 2, max(5, n // 2))
-                times, info = _replay_steps(ctrl, log.xhat, log.delta_cmd, ref, idx, 1, warmup=False,
-                                            limit_s=plan["scaling_budget_s"])
-                rows.append({**row, **{k: v for k, v in _stats(times).items() if k in ("median", "p99", "n")},
-                             "qp_rows_full": int(ctrl.cons.n_full),
-                             "iterations_median": float(np.median(info["iterations"])),
-                             "nonconverged_steps": int(np.count_nonzero(~info["converged"]))})
-            except Exception as e:  # noqa: BLE001 - e.g. Np < Nu * move_block
+            except BadInput as e:
                 rows.append({**row, **_skip(e)})
+                continue
+            per = _probe_step_cost(ctrl, log, ref)
+            n = int(np.clip(plan["scaling_budget_s"] / max(per, 1e-7), 10, 2000))
+            idx = _windows(K, 2, max(5, n // 2))
+            times, info = _replay_steps(ctrl, log.xhat, log.delta_cmd, ref, idx, 1, warmup=False,
+                                        limit_s=plan["scaling_budget_s"])
+            rows.append({**row, **{k: v for k, v in _stats(times).items() if k in ("median", "p99", "n")},
+                         "qp_rows_full": int(ctrl.cons.n_full),
+                         "iterations_median": float(np.median(info["iterations"])),
+                         "nonconverged_steps": int(np.count_nonzero(~info["converged"]))})
         out[axis] = rows
     return out
-
-
-def _scaling_figure(scaling: dict, path: str) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, axis in zip(axes, ("Np", "Nu")):
-        rows = [r for r in scaling.get(axis, []) if "median" in r]
-        x = [r[axis] for r in rows]
-        ax.plot(x, [r["median"] for r in rows], "o-", label="median")
-        ax.plot(x, [r["p99"] for r in rows], "s--", label="p99")
-        ax.axhline(TARGETS["mpc_nmol_step_median_us"][1], color="g", lw=0.8, ls=":", label="median target 200 us")
-        ax.axhline(TARGETS["mpc_nmol_step_p99_us"][1], color="r", lw=0.8, ls=":", label="p99 target 1 ms")
-        d = scaling["default"]
-        other = "Nu" if axis == "Np" else "Np"
-        ax.set_title(f"MPC-NMOL step vs {axis} ({other} = {d[other]})")
-        ax.set_xlabel(axis)
-        ax.set_ylabel("step time [us]")
-        ax.set_yscale("log")
-        if axis == "Np":
-            ax.set_xscale("log")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def _step_time_figure(series: dict, path: str) -> str:
-    """Empirical CDFs of the per-call times (log x)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, t in series.items():
-        a = np.sort(np.asarray(t, float).ravel())
-        if a.size:
-            ax.plot(a, np.arange(1, a.size + 1) / a.size, label=f"{name} (n = {a.size})")
-    ax.set_xscale("log")
-    ax.set_xlabel("time per call [us]")
-    ax.set_ylabel("fraction of calls")
-    ax.set_title("Per-call time, recorded Case 2 states")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 # -------------------------------------------------------------------- graph
@@ -645,33 +417,27 @@ def _bench_graph(plan, tmp: str, domain: int) -> tuple[dict, dict]:
 
     env = _graph_env(domain)
     lock: dict
-    try:
-        runs = []
-        for i in range(plan["lockstep_runs"]):
-            sc = Scenario(case=2, duration=plan["lockstep_duration_s"])
-            r = run_graph(sc, os.path.join(tmp, f"lockstep{i}"), mode="lockstep", extra_env=env)
-            sim = r.get("sim", {})
-            runs.append({"steps_per_s": float(sim["steps_per_s"]), "steps": int(sim.get("steps", sc.steps)),
-                         "timeouts": int(sim.get("timeouts", 0)), "retries": int(sim.get("retries", 0)),
-                         "wall_incl_startup_s": float(r["wall_s"])})
-            shutil.rmtree(os.path.join(tmp, f"lockstep{i}"), ignore_errors=True)
-        lock = {"median": float(np.median([r["steps_per_s"] for r in runs])), "runs": runs,
-                "duration_s": plan["lockstep_duration_s"],
-                "note": "sim node's loop rate (graph start-up excluded); 4 processes, recorder on"}
-    except Exception as e:  # noqa: BLE001
-        lock = _skip(e)
-    try:
-        sc = Scenario(case=2, duration=plan["realtime_duration_s"])
-        d = os.path.join(tmp, "realtime")
-        r = run_graph(sc, d, mode="realtime", extra_env=env)
+    runs = []
+    for i in range(plan["lockstep_runs"]):
+        sc = Scenario(case=2, duration=plan["lockstep_duration_s"])
+        r = run_graph(sc, os.path.join(tmp, f"lockstep{i}"), mode="lockstep", extra_env=env)
         sim = r.get("sim", {})
-        rt = {**_realtime_facts(r["bag"], sc.Ts), "duration_s": sc.duration, "steps": int(sim.get("steps", 0)),
-              "sim_tick_late_ms": {"median": sim.get("late_ms_median"), "p99": sim.get("late_ms_p99"),
-                                   "max": sim.get("late_ms_max")},
-              "commands_received_by_sim": sim.get("commands_received")}
-        shutil.rmtree(d, ignore_errors=True)
-    except Exception as e:  # noqa: BLE001
-        rt = _skip(e)
+        runs.append({"steps_per_s": float(sim["steps_per_s"]), "steps": int(sim.get("steps", sc.steps)),
+                     "timeouts": int(sim.get("timeouts", 0)), "retries": int(sim.get("retries", 0)),
+                     "wall_incl_startup_s": float(r["wall_s"])})
+        shutil.rmtree(os.path.join(tmp, f"lockstep{i}"), ignore_errors=True)
+    lock = {"median": float(np.median([r["steps_per_s"] for r in runs])), "runs": runs,
+            "duration_s": plan["lockstep_duration_s"],
+            "note": "sim node's loop rate (graph start-up excluded); 4 processes, recorder on"}
+    sc = Scenario(case=2, duration=plan["realtime_duration_s"])
+    d = os.path.join(tmp, "realtime")
+    r = run_graph(sc, d, mode="realtime", extra_env=env)
+    sim = r.get("sim", {})
+    rt = {**_realtime_facts(r["bag"], sc.Ts), "duration_s": sc.duration, "steps": int(sim.get("steps", 0)),
+          "sim_tick_late_ms": {"median": sim.get("late_ms_median"), "p99": sim.get("late_ms_p99"),
+                               "max": sim.get("late_ms_max")},
+          "commands_received_by_sim": sim.get("commands_received")}
+    shutil.rmtree(d, ignore_errors=True)
     return lock, rt
 
 
@@ -715,6 +481,19 @@ def _bench_profiles(log, sc, model, ref, plan) -> dict:
 
 
 # --------------------------------------------------------------------- main
+class _Laps:
+    """Wall seconds per bench section."""
+
+    def __init__(self):
+        self.sections: dict = {}
+        self._mark = time.perf_counter()
+
+    def __call__(self, name: str) -> None:
+        now = time.perf_counter()
+        self.sections[name] = round(now - self._mark, 2)
+        self._mark = now
+
+
 def run_bench(quick: bool = False, out_dir: str | None = None) -> dict:
     """Run the benchmark; return the result dict (JSON-ready).
 
@@ -732,244 +511,87 @@ def run_bench(quick: bool = False, out_dir: str | None = None) -> dict:
         out_dir = check_out_dir(out_dir)
         check_out_dir(os.path.join(out_dir, "figures"))
     result: dict = {"schema": SCHEMA, "quick": bool(quick), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    sections: dict = {}
-    mark = [time.perf_counter()]
-
-    def lap(name):
-        now = time.perf_counter()
-        sections[name] = round(now - mark[0], 2)
-        mark[0] = now
+    lap = _Laps()
     with threadpool_limits(limits=1):
         # Import everything first so every BLAS that will be loaded is pinned and listed.
         import scipy.linalg  # noqa: F401
         import auv_dive_mpc  # noqa: F401
         import auv_dive_observer  # noqa: F401
-        from auv_dive_msgs_py.model import get_model
-        from auv_dive_msgs_py.scenario import Scenario
-        from auv_dive_mpc import TUNINGS
 
         with threadpool_limits(limits=1):   # re-apply: the imports may have loaded another pool
             load0 = os.getloadavg()
-            sc = Scenario(case=2, duration=plan["record_duration_s"])
-            model = get_model(sc.plant, sc.Ts)
-            ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
-            cfg = TUNINGS["default"]
-            result["scenario"] = sc.to_dict()
-            result["mpc_default_tuning"] = asdict(cfg)
             tmp = tempfile.mkdtemp(prefix="auv-dive-bench-")
             try:
-                # 1. the recorded Case 2 run (also the first in-process throughput sample)
-                log, rate0 = _timed_simulate(sc)
-                result["environment"] = _environment()
-                lap("record_run")
-                inproc = [rate0]
-                sc_ip = Scenario(case=2, duration=plan["inprocess_duration_s"])
-                for _ in range(plan["inprocess_runs"] - 1):
-                    inproc.append(_timed_simulate(sc_ip)[1])
-                try:
-                    rec = [_recording_run(sc_ip, tmp)]
-                    rec_entry = {"median": float(np.median(rec)), "runs": rec}
-                except Exception as e:  # noqa: BLE001
-                    rec_entry = _skip(e)
-                result["inprocess_steps_per_s"] = {
-                    "median": float(np.median(inproc)), "runs": inproc, "with_recording": rec_entry,
-                    "note": "runner.simulate, Case 2 (waves), NROO + MPC-NMOL default; loop only "
-                            "(set-up excluded)"}
-                lap("inprocess")
-                # 2. MPC-NMOL steps on the recorded states, and the QPs they solved
-                mpc, aux, instances = _bench_mpc(log, model, ref, plan)
-                result["mpc_nmol_step_us"] = mpc
-                series["MPC-NMOL step"] = aux["per_state_us"]
-                lap("mpc_nmol")
-                result["qp_us"] = _bench_qp(instances, cfg, plan, series)
-                del instances
-                lap("qp")
-                # 3. NMPC on windows of the same states
-                try:
-                    result["nmpc_step_us"] = _bench_nmpc(log, model, ref, plan, aux["per_state_us"], series)
-                except Exception as e:  # noqa: BLE001 - e.g. the baseline is not there yet
-                    result["nmpc_step_us"] = _skip(e)
-                lap("nmpc")
-                # 4. observers
-                result["observer_step_us"] = _bench_observers(log, sc, model, plan, series)
-                lap("observers")
-                # 5. cost growth
-                result["mpc_scaling"] = _bench_scaling(log, model, ref, plan)
-                lap("scaling")
-                # 6. the node graph
-                domain = _bench_domain()
-                lock, rt = _bench_graph(plan, tmp, domain)
-                result["lockstep_steps_per_s"] = lock
-                result["realtime"] = rt
-                result["dds"] = {"ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-                lap("graph")
-                # 7. where the time goes
-                try:
-                    result["profile"] = _bench_profiles(log, sc, model, ref, plan)
-                except Exception as e:  # noqa: BLE001
-                    result["profile"] = _skip(e)
-                lap("profile")
+                _measure(result, plan, series, lap, tmp)
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
             result["environment"]["loadavg_start"] = [round(v, 2) for v in load0]
             result["environment"]["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]
     result["targets"] = _targets(result)
-    result["section_wall_s"] = sections
+    result["section_wall_s"] = lap.sections
     result["wall_s"] = time.perf_counter() - t_start
     if out_dir is not None:
         result["files"] = _write_outputs(result, out_dir, series)
     return result
 
 
-def _get(d: dict, *path):
-    for p in path:
-        if not isinstance(d, dict) or p not in d:
-            return None
-        d = d[p]
-    return d if isinstance(d, (int, float)) and not isinstance(d, bool) else None
+def _measure(result: dict, plan: dict, series: dict, lap, tmp: str) -> None:
+    """Every section of the bench into ``result`` (timing series into ``series``)."""
+    from auv_dive_msgs_py.model import get_model
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_mpc import TUNINGS
+
+    sc = Scenario(case=2, duration=plan["record_duration_s"])
+    model = get_model(sc.plant, sc.Ts)
+    ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
+    cfg = TUNINGS["default"]
+    result["scenario"] = sc.to_dict()
+    result["mpc_default_tuning"] = asdict(cfg)
+    # 1. the recorded Case 2 run (also the first in-process throughput sample)
+    log, rate0 = _timed_simulate(sc)
+    result["environment"] = _environment()
+    lap("record_run")
+    result["inprocess_steps_per_s"] = _bench_inprocess(rate0, plan, tmp)
+    lap("inprocess")
+    # 2. MPC-NMOL steps on the recorded states, and the QPs they solved
+    mpc, aux, instances = _bench_mpc(log, model, ref, plan)
+    result["mpc_nmol_step_us"] = mpc
+    series["MPC-NMOL step"] = aux["per_state_us"]
+    lap("mpc_nmol")
+    result["qp_us"] = _bench_qp(instances, cfg, plan, series)
+    del instances
+    lap("qp")
+    # 3. NMPC on windows of the same states
+    result["nmpc_step_us"] = _bench_nmpc(log, model, ref, plan, aux["per_state_us"], series)
+    lap("nmpc")
+    # 4. observers
+    result["observer_step_us"] = _bench_observers(log, sc, model, plan, series)
+    lap("observers")
+    # 5. cost growth
+    result["mpc_scaling"] = _bench_scaling(log, model, ref, plan)
+    lap("scaling")
+    # 6. the node graph
+    domain = _bench_domain()
+    lock, rt = _bench_graph(plan, tmp, domain)
+    result["lockstep_steps_per_s"] = lock
+    result["realtime"] = rt
+    result["dds"] = {"ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    lap("graph")
+    # 7. where the time goes
+    result["profile"] = _bench_profiles(log, sc, model, ref, plan)
+    lap("profile")
 
 
-def _targets(r: dict) -> dict:
-    measured = {
-        "mpc_nmol_step_median_us": _get(r, "mpc_nmol_step_us", "median"),
-        "mpc_nmol_step_p99_us": _get(r, "mpc_nmol_step_us", "p99"),
-        "nmpc_over_mpc_nmol": _get(r, "nmpc_step_us", "ratio_to_mpc_nmol"),
-        "nroo_step_median_us": _get(r, "observer_step_us", "nroo", "median"),
-        "foo_step_median_us": _get(r, "observer_step_us", "foo", "median"),
-        "inprocess_steps_per_s": _get(r, "inprocess_steps_per_s", "median"),
-        "lockstep_steps_per_s": _get(r, "lockstep_steps_per_s", "median"),
-        "realtime_deadline_miss_fraction": _get(r, "realtime", "deadline_miss_fraction"),
-    }
-    return {name: {"target": val, "op": op, "unit": unit, "what": what, "measured": measured[name],
-                   "met": _met(op, val, measured[name])}
-            for name, (op, val, unit, what) in TARGETS.items()}
+def _bench_inprocess(rate0: float, plan: dict, tmp: str) -> dict:
+    """In-process loop rate: the recorded run's and more runs, and one recording to a bag."""
+    from auv_dive_msgs_py.scenario import Scenario
 
-
-def _write_outputs(result: dict, out_dir: str, series: dict) -> dict:
-    out_dir = os.path.abspath(out_dir)
-    fig_dir = os.path.join(out_dir, "figures")
-    os.makedirs(fig_dir, exist_ok=True)
-    files = {"scaling_figure": _scaling_figure(result["mpc_scaling"], os.path.join(fig_dir, "bench_mpc_scaling.png")),
-             "step_time_figure": _step_time_figure(series, os.path.join(fig_dir, "bench_step_times.png"))}
-    files["json"] = os.path.join(out_dir, "bench.json")
-    files["markdown"] = os.path.join(out_dir, "bench.md")
-    result["files"] = files
-    write_json_atomic(files["json"], result)
-    write_text_atomic(files["markdown"], bench_markdown_document(result))
-    return files
-
-
-# ------------------------------------------------------------------ markdown
-def _fmt(v, unit: str = "") -> str:
-    if v is None:
-        return "n/a"
-    if unit == "":
-        return f"{100 * v:.2f} %" if v < 1 else f"{v:.3g}"
-    if unit == "x":
-        return f"{v:.0f}x" if v >= 10 else f"{v:.1f}x"
-    if unit == "steps/s":
-        return f"{v:,.0f} steps/s"
-    if unit == "us":
-        return f"{v / 1000:.2f} ms" if v >= 10000 else f"{v:.0f} us" if v >= 100 else f"{v:.1f} us"
-    if unit == "ms":
-        return f"{v:.2f} ms"
-    return f"{v:.3g} {unit}"
-
-
-def _reason(entry) -> str:
-    if isinstance(entry, dict) and "skipped" in entry:
-        return "skipped: " + entry["skipped"].split(":")[0]
-    return "n/a"
-
-
-def bench_table_markdown(result: dict) -> str:
-    """The results as a README table: measured, target, met, peers (measured elsewhere)."""
-    t = result.get("targets") or _targets(result)
-
-    def met(name):
-        m = t[name]["met"]
-        return "yes" if m else ("no" if m is not None else "-")
-
-    def target_row(name, label, peer_key=None, entry=None):
-        d = t[name]
-        meas = _fmt(d["measured"], d["unit"]) if d["measured"] is not None else _reason(entry)
-        tgt = f"{d['op']} {_fmt(d['target'], d['unit'])}"
-        return f"| {label} | {meas} | {tgt} | {met(name)} | {PEERS.get(peer_key or name, '')} |"
-
-    rows = ["| Quantity | Measured | Target | Met | Peers (measured elsewhere) |",
-            "|---|---|---|---|---|"]
-    rows.append(target_row("mpc_nmol_step_median_us", "MPC-NMOL step, median (default tuning)",
-                           entry=result.get("mpc_nmol_step_us")))
-    rows.append(target_row("mpc_nmol_step_p99_us", "MPC-NMOL step, p99", entry=result.get("mpc_nmol_step_us")))
-    nm = result.get("nmpc_step_us") or {}
-    if "median" in nm:
-        rows.append(f"| NMPC step, median / p99 | {_fmt(nm['median'], 'us')} / {_fmt(nm['p99'], 'us')} | "
-                    f"- | - | {PEERS['nmpc_step_median_us']} |")
-    else:
-        rows.append(f"| NMPC step, median | {_reason(nm)} | - | - | {PEERS['nmpc_step_median_us']} |")
-    rows.append(target_row("nmpc_over_mpc_nmol", "NMPC / MPC-NMOL (medians, same states)", entry=nm))
-    solvers = (result.get("qp_us") or {}).get("solvers", {})
-    for key, label, peer in (("hildreth_warm", "QP alone: Hildreth (warm start)", "qp_hildreth_median_us"),
-                             ("daqp", "QP alone: DAQP", "qp_daqp_median_us"),
-                             ("osqp", "QP alone: OSQP (setup + solve)", None),
-                             ("clarabel", "QP alone: Clarabel", None)):
-        s = solvers.get(key, {})
-        c = s.get("constrained", {})
-        if "median" in s:
-            cons = f"; constrained {_fmt(c['median'], 'us')}" if c.get("n") else ""
-            meas = f"{_fmt(s['median'], 'us')} (p99 {_fmt(s['p99'], 'us')}{cons})"
-        else:
-            meas = _reason(s)
-        rows.append(f"| {label} | {meas} | - | - | {PEERS.get(peer, '') if peer else ''} |")
-    obs = result.get("observer_step_us") or {}
-    rows.append(target_row("nroo_step_median_us", "NROO update, median", entry=obs.get("nroo")))
-    rows.append(target_row("foo_step_median_us", "FOO update, median", entry=obs.get("foo")))
-    ip = result.get("inprocess_steps_per_s") or {}
-    rows.append(target_row("inprocess_steps_per_s", "In-process closed loop (waves)", entry=ip))
-    wr = ip.get("with_recording", {})
-    if "median" in wr:
-        rows.append(f"| In-process, recording to a bag | {_fmt(wr['median'], 'steps/s')} | - | - |  |")
-    rows.append(target_row("lockstep_steps_per_s", "Node graph, lockstep", entry=result.get("lockstep_steps_per_s")))
-    rt = result.get("realtime") or {}
-    rows.append(target_row("realtime_deadline_miss_fraction",
-                           f"Real time ({rt.get('duration_s', '?')} s): deadline misses", entry=rt))
-    if "period_jitter_p99_ms" in rt:
-        rows.append(f"| Real time: period jitter p99 | {_fmt(rt['period_jitter_p99_ms'], 'ms')} | - | - |  |")
-    env = result.get("environment", {})
-    foot = (f"\n{env.get('cpus', '?')} CPUs ({env.get('cpu', '?')}), Python {env.get('python', '?')}, "
-            f"numpy {env.get('numpy', '?')}, BLAS {env.get('blas', '?')} pinned to 1 thread; "
-            f"load average {env.get('loadavg_start', '?')} at start. "
-            f"{'Quick run (small sizes). ' if result.get('quick') else ''}"
-            "Peers were measured elsewhere (4-state diving problem, 2 vCPU), not in this run.\n")
-    return "\n".join(rows) + "\n" + foot
-
-
-def bench_markdown_document(result: dict) -> str:
-    """docs/bench.md: the table, the scaling numbers and the profile."""
-    lines = ["# Benchmark", "",
-             "Generated by `auv-dive bench` (`auv_dive_sim.bench.run_bench`); re-run it after any change, "
-             "the numbers below are one run on one machine.", "",
-             bench_table_markdown(result), ""]
-    sc = result.get("mpc_scaling", {})
-    if sc:
-        lines += ["## MPC-NMOL step time vs horizons", "",
-                  "![scaling](figures/bench_mpc_scaling.png)", "",
-                  "| Np | Nu | median | p99 | QP rows (full) | Hildreth iterations (median) |", "|---|---|---|---|---|---|"]
-        for axis in ("Np", "Nu"):
-            for r in sc.get(axis, []):
-                if "median" in r:
-                    lines.append(f"| {r['Np']} | {r['Nu']} | {_fmt(r['median'], 'us')} | {_fmt(r['p99'], 'us')} | "
-                                 f"{r['qp_rows_full']} | {r['iterations_median']:.0f} |")
-                else:
-                    lines.append(f"| {r['Np']} | {r['Nu']} | {_reason(r)} | | | |")
-        lines += [""]
-    prof = result.get("profile", {})
-    if isinstance(prof, dict) and "mpc_nmol_step" in prof:
-        for key, title in (("mpc_nmol_step", "MPC-NMOL step"), ("inprocess_loop", "In-process loop")):
-            lines += [f"## Where the time goes: {title} (cProfile, {prof['steps']} steps)", "",
-                      "| function | calls | own time share |", "|---|---|---|"]
-            for row in prof[key]:
-                lines.append(f"| `{row['function']}` | {row['calls']} | {100 * row['own_share']:.0f} % |")
-            lines += [""]
-    lines += ["![step times](figures/bench_step_times.png)", ""]
-    return "\n".join(lines)
+    inproc = [rate0]
+    sc_ip = Scenario(case=2, duration=plan["inprocess_duration_s"])
+    for _ in range(plan["inprocess_runs"] - 1):
+        inproc.append(_timed_simulate(sc_ip)[1])
+    rec = [_recording_run(sc_ip, tmp)]
+    rec_entry = {"median": float(np.median(rec)), "runs": rec}
+    return {"median": float(np.median(inproc)), "runs": inproc, "with_recording": rec_entry,
+            "note": "runner.simulate, Case 2 (waves), NROO + MPC-NMOL default; loop only "
+                    "(set-up excluded)"}
