@@ -1,9 +1,8 @@
-#!/usr/bin/env python3
 """Regenerate the golden bags under tests/data/golden (run from the repo root):
 
-    .venv/bin/python tools/make_golden.py            # all of them
-    .venv/bin/python tools/make_golden.py case2_default
-    .venv/bin/python tools/make_golden.py --check    # compare only, exit 1 on drift
+    .venv/bin/python tests/golden_tool.py            # all of them
+    .venv/bin/python tests/golden_tool.py case2_default
+    .venv/bin/python tests/golden_tool.py --check    # compare only, exit 1 on drift
 
 Each golden bag is an in-process `auv-dive simulate` run (runner.simulate with
 BagSink: the same topics and format as a graph run, the scenario in the
@@ -89,7 +88,7 @@ def main(argv=None) -> int:
     names = args.names or list(scen)
     unknown = [n for n in names if n not in scen]
     if unknown:
-        print(f"make_golden: unknown golden bag(s) {', '.join(unknown)} (have {', '.join(scen)})", file=sys.stderr)
+        print(f"golden_tool: unknown golden bag(s) {', '.join(unknown)} (have {', '.join(scen)})", file=sys.stderr)
         return 2
     if args.check:
         return check(names)
@@ -110,7 +109,7 @@ def main(argv=None) -> int:
             manifest[name] = entry
             print(f"wrote {os.path.relpath(final, REPO)}: {entry['steps']} steps, {entry['bytes'] / 1e3:.0f} kB")
     manifest = {k: manifest[k] for k in scen if k in manifest}
-    doc = {"regenerate": ".venv/bin/python tools/make_golden.py", "bags": manifest,
+    doc = {"regenerate": ".venv/bin/python tests/golden_tool.py", "bags": manifest,
            "total_bytes": sum(e["bytes"] for e in manifest.values())}
     from auv_dive_sim.rundir import write_json_atomic
 

@@ -1,7 +1,7 @@
 """Golden-bag regression: the code must still produce the recorded numbers.
 
 tests/data/golden/<name>/ are short runs recorded by the project itself
-(tools/make_golden.py: in-process simulate + BagSink).  Each test re-runs the
+(tests/golden_tool.py: in-process simulate + BagSink).  Each test re-runs the
 bag's scenario (from its auv_dive_scenario record) and compares, sample by
 sample, the true state, measurement, wave load, estimate and command with
 what the bag holds, to GOLDEN_TOL absolute.  One golden bag is also re-run
@@ -10,7 +10,7 @@ through fresh observer + MPC node processes (`auv-dive replay --rerun both`).
 A failure here means the numbers changed.  If that was intended (e.g. a new
 MPC default tuning), regenerate the golden set and commit it with the change:
 
-    .venv/bin/python tools/make_golden.py
+    .venv/bin/python tests/golden_tool.py
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ GOLDEN_DIR = os.path.join(REPO, "tests", "data", "golden")
 #: floating-point noise from a different BLAS/CPU could ever be tolerated.
 GOLDEN_TOL = 1e-9
 REGENERATE = ("If this change of the numbers is intended (e.g. a new MPC default tuning), regenerate "
-              "the golden bags with `.venv/bin/python tools/make_golden.py` and commit tests/data/golden/ "
+              "the golden bags with `.venv/bin/python tests/golden_tool.py` and commit tests/data/golden/ "
               "with the change.")
 
 

@@ -233,6 +233,14 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_figures(args) -> int:
+    from .results import make_figures
+
+    if args.duration <= 0 or args.nmpc_duration <= 0 or args.seeds < 1:
+        raise BadInput("--duration and --nmpc-duration must be > 0 s, --seeds >= 1")
+    return make_figures(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="auv-dive", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -295,6 +303,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="short version (under a minute)")
     b.add_argument("--out", default=None, help="also write bench.json, bench.md and figures here (e.g. docs)")
     b.set_defaults(func=cmd_bench)
+    f = sub.add_parser("figures", help="regenerate the README's result figures and docs/results.json (in process)")
+    f.add_argument("--duration", type=float, default=60.0, help="seconds per MPC-NMOL run (default 60)")
+    f.add_argument("--nmpc-duration", type=float, default=60.0, dest="nmpc_duration",
+                   help="seconds per NMPC run (default 60)")
+    f.add_argument("--seeds", type=int, default=5, help="wave seeds of the NROO vs FOO table (default 5)")
+    f.add_argument("--out", default="docs", help="directory for results.json and figures/ (default docs)")
+    f.set_defaults(func=cmd_figures)
     return p
 
 

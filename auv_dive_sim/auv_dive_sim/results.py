@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Regenerate the README's result figures and numbers (docs/figures, docs/results.json).
 
 Runs the paper's experiments in process (SPEC s3):
@@ -7,11 +6,10 @@ Runs the paper's experiments in process (SPEC s3):
   Fig. 7-9  Case 2, the same under waves;  Fig. 10 the wave force and moment
   and the printed tuning (--tuning paper) as printed.
 
-Usage: .venv/bin/python tools/make_figures.py [--duration 60] [--seeds 5] [--out docs]
+Usage: auv-dive figures [--duration 60] [--seeds 5] [--nmpc-duration 60] [--out docs]
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -20,10 +18,10 @@ import time
 import numpy as np
 
 from auv_dive_msgs_py.scenario import Scenario
-from auv_dive_sim.figures import plot_compare, plot_run
-from auv_dive_sim.metrics import compute_metrics
-from auv_dive_sim.runner import simulate
-from auv_dive_sim.session import rate_limit_of
+from .figures import plot_compare, plot_run
+from .metrics import compute_metrics
+from .runner import simulate
+from .session import rate_limit_of
 
 
 def run(sc: Scenario):
@@ -34,13 +32,8 @@ def run(sc: Scenario):
     return log, m
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=60.0)
-    ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--nmpc-duration", type=float, default=60.0)
-    ap.add_argument("--out", default="docs")
-    a = ap.parse_args(argv)
+def make_figures(a) -> int:
+    """The README's figures and docs/results.json; ``a``: duration, seeds, nmpc_duration, out (`auv-dive figures`)."""
     figs = os.path.join(a.out, "figures")
     os.makedirs(figs, exist_ok=True)
     results: dict = {"duration_s": a.duration}
@@ -104,6 +97,3 @@ def main(argv=None) -> int:
     print(f"wrote {a.out}/results.json and {figs}/", file=sys.stderr)
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(main())
