@@ -139,9 +139,6 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
     """
     ensure_ros_env()
     from auv_dive_msgs_py import bag as B
-    from auv_dive_msgs_py import convert as cv
-
-    from .runner import RunLog
 
     summary = B.bag_summary(bag_dir)
     have = set(summary["topics"])
@@ -157,8 +154,24 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
         from_bag = scenario is not None
     # Messages by stamp first; the sample grid needs the scenario's Ts, which
     # a bag without a scenario record only tells through its stamps.
+    raw = _values_by_stamp(bag_dir, [t for t in RECORDED if t in have])
+    if scenario is None:
+        scenario = _scenario_from_stamps(raw)
+        note = f"{note}: using the defaults"
+    log = _runlog(raw, scenario, bag_dir, summary, from_bag)
+    # Where the scenario came from, for `report` to say (RunLog has no field for it).
+    log.scenario_from_bag = from_bag
+    log.scenario_note = note
+    return log
+
+
+def _values_by_stamp(bag_dir: str, topics) -> dict:
+    """{topic: {t_ns: value}} of the recorded topics, the first copy of each stamp."""
+    from auv_dive_msgs_py import bag as B
+    from auv_dive_msgs_py import convert as cv
+
     raw: dict[str, dict[int, object]] = {t: {} for t in RECORDED}
-    for topic, _type, _log_ns, _pub_ns, msg in B.read_messages(bag_dir, topics=[t for t in RECORDED if t in have]):
+    for topic, _type, _log_ns, _pub_ns, msg in B.read_messages(bag_dir, topics=topics):
         if topic == C.GROUND_TRUTH or topic == C.STATE_ESTIMATE:
             t_ns, v = cv.odometry_to_x(msg)
         elif topic == C.MEASUREMENT:
@@ -176,15 +189,24 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
         else:
             continue
         raw[topic].setdefault(t_ns, v)  # the first copy of a stamp (a retransmission repeats it)
-    if scenario is None:
-        grid = _grid_ns(raw[C.GROUND_TRUTH])
-        Ts = grid / 1e9 if grid else Scenario.Ts
-        n = len(set(raw[C.GROUND_TRUTH]) & set(raw[C.STATE_ESTIMATE]) & set(raw[C.ELEVATOR_CMD]))
-        try:
-            scenario = Scenario(Ts=Ts, duration=max(n, 1) * Ts)
-        except BadInput:
-            scenario = Scenario(duration=max(n, 1) * Scenario.Ts)
-        note = f"{note}: using the defaults"
+    return raw
+
+
+def _scenario_from_stamps(raw: dict) -> Scenario:
+    """The default Scenario with the sample period of the stamps and the duration of the samples found."""
+    grid = _grid_ns(raw[C.GROUND_TRUTH])
+    Ts = grid / 1e9 if grid else Scenario.Ts
+    n = len(set(raw[C.GROUND_TRUTH]) & set(raw[C.STATE_ESTIMATE]) & set(raw[C.ELEVATOR_CMD]))
+    try:
+        return Scenario(Ts=Ts, duration=max(n, 1) * Ts)
+    except BadInput:
+        return Scenario(duration=max(n, 1) * Scenario.Ts)
+
+
+def _runlog(raw: dict, scenario: Scenario, bag_dir: str, summary: dict, from_bag: bool):
+    """The RunLog of the samples present on ground truth, estimate and command, in order."""
+    from .runner import RunLog
+
     Ts_ns = scenario.Ts_ns
     rows: dict[str, dict[int, object]] = {
         t: {C.sample_index(t_ns, Ts_ns): v for t_ns, v in raw[t].items()} for t in RECORDED}
@@ -204,7 +226,7 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
     # The applied angle is the plant's rate-limited response to the commands.
     delta = applied_elevator(cmd, scenario)
     truncated = bool(summary.get("truncated")) or (from_bag and K < scenario.steps)
-    log = RunLog(
+    return RunLog(
         scenario=scenario, t=np.array(ks) * scenario.Ts, x=x, y=y, xhat=xhat, delta_cmd=cmd,
         delta=delta, wave=wave,
         solve_time_us=np.array([float(v.get("solve_time_us", np.nan)) for v in values]),
@@ -214,10 +236,6 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
         fallback=[(k, v["fallback"]) for k, v in zip(ks, values) if v.get("fallback")],
         truncated=truncated,
     )
-    # Where the scenario came from, for `report` to say (RunLog has no field for it).
-    log.scenario_from_bag = from_bag
-    log.scenario_note = note
-    return log
 
 
 def applied_elevator(cmd: np.ndarray, scenario: Scenario) -> np.ndarray:

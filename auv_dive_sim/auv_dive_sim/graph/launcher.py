@@ -31,9 +31,7 @@ discovery settings are the caller's (never overridden).
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
-import threading
 import time
 from typing import Dict, List, Optional
 
@@ -41,8 +39,9 @@ from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.node_common import check_mode
 from auv_dive_msgs_py.scenario import Scenario
 
-from ..rundir import Staging, check_out_dir
-from .ros2_shim import ShimError, run_command
+from ..rundir import Staging, check_out_dir  # noqa: F401 - check_out_dir: also imported from here
+from . import procs as P
+from .procs import bad_input_line as _bad_input_line, log_tail as _log_tail, stop as _stop  # noqa: F401 - old names
 
 #: role -> (package, executable)
 NODES = {
@@ -69,40 +68,6 @@ def _default_timeout(sc: Scenario, mode: str) -> float:
     return 90.0 + run
 
 
-def _stop(procs: Dict[str, subprocess.Popen], names: List[str], grace_s: float) -> None:
-    """SIGINT, then SIGTERM after grace_s, then SIGKILL; waits for each (never leaves one behind)."""
-    live = [n for n in names if procs.get(n) is not None and procs[n].poll() is None]
-    for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
-        for n in live:
-            try:
-                procs[n].send_signal(sig)
-            except ProcessLookupError:
-                pass
-        t_end = time.monotonic() + wait
-        while time.monotonic() < t_end and any(procs[n].poll() is None for n in live):
-            time.sleep(0.05)
-        live = [n for n in live if procs[n].poll() is None]
-        if not live:
-            return
-
-
-def _log_tail(path: str, n: int = 15) -> str:
-    try:
-        with open(path, encoding='utf-8', errors='replace') as f:
-            return ''.join(f.readlines()[-n:])
-    except OSError:
-        return ''
-
-
-def _bad_input_line(path: str, exe: str) -> Optional[str]:
-    try:
-        with open(path, encoding='utf-8', errors='replace') as f:
-            lines = [ln.strip() for ln in f if ln.strip().startswith(f'{exe}: ')]
-    except OSError:
-        return None
-    return lines[-1] if lines else None
-
-
 #: Sim default: how long (wall s) it waits for a command before holding the last one.
 # Long enough that a loaded machine never trips it in a healthy run (a timeout
 # changes the run); `--cmd-timeout 0.5` makes fault-injection runs quicker.
@@ -126,23 +91,42 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
         raise BadInput(f'run_graph needs a Scenario, got {type(sc).__name__}')
     from auv_dive_msgs_py.node_common import as_float
 
-    from ..faults import FaultSchedule, KILL_ROLE
+    from ..faults import FaultSchedule
     sched = faults if isinstance(faults, FaultSchedule) else FaultSchedule.parse(faults, sc.duration)
     cmd_timeout_s = as_float('cmd_timeout_s', cmd_timeout_s, positive=True)
     out_dir = check_out_dir(out_dir)
     stage = Staging(out_dir)
-    tmp_bag = stage.bag
     log_dir = os.path.join(out_dir, 'logs')
     os.makedirs(log_dir, exist_ok=True)
     params = write_params(os.path.join(out_dir, 'params.yaml'), sc, mode)
+    table = _node_table(params, stage.bag, mode, cmd_timeout_s, sched)
+    cmds = P.commands(table, P.node_env(extra_env))
+    logs = {role: os.path.join(log_dir, f'{role}.log') for role in NODES}
+    # a killed node costs its dead time plus a restart (imports, gain synthesis, discovery)
+    default_timeout = _default_timeout(sc, mode) + sum(f.dur + 30.0 for f in sched.kills)
+    deadline = time.monotonic() + (timeout_s if timeout_s is not None else default_timeout)
+    run = _GraphRun(cmds, logs, sched, grace_s, log_dir)
+    with P.sigterm_as_interrupt():
+        try:
+            run.start_all()
+            run.wait(deadline)
+        finally:
+            P.stop(run.procs, ['sim', 'observer', 'mpc', 'recorder'], grace_s)
+    wall = time.monotonic() - run.t0
+    rcs = {r: p.returncode for r, p in run.procs.items()}
+    if not os.path.isfile(os.path.join(stage.bag, 'metadata.yaml')):
+        raise RuntimeError(f'the recorder left no complete bag (log {logs["recorder"]})')
+    final_bag = stage.commit()
+    return {'mode': mode, 'steps': sc.steps, 'bag': final_bag, 'params_file': params, 'logs': logs,
+            'returncodes': rcs, 'wall_s': wall, 'faults': str(sched), 'kills': run.injected,
+            **_bag_facts(final_bag)}
 
-    base = dict(os.environ)
-    base.update({k: str(v) for k, v in (extra_env or {}).items()})
-    base.setdefault('OPENBLAS_NUM_THREADS', '1')
-    base['PYTHONUNBUFFERED'] = '1'
+
+def _node_table(params: str, bag: str, mode: str, cmd_timeout_s: float, sched) -> dict:
+    """{role: (package, executable, args)}: the params file plus each node's own -p arguments."""
     sim_time = 'true' if mode == 'lockstep' else 'false'
     node_args = {
-        'recorder': [f'bag:={tmp_bag}', f'use_sim_time:={sim_time}'],
+        'recorder': [f'bag:={bag}', f'use_sim_time:={sim_time}'],
         # u(k-1) is either there within ms of y(k) or the sim held it: wait less than the sim
         'observer': [f'use_sim_time:={sim_time}', f'u_wait_s:={cmd_timeout_s / 2:g}',
                      'expect_subscribers:=2'],           # estimate -> mpc, recorder
@@ -152,108 +136,95 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     }
     if sched:
         node_args['sim'].append(f'faults:={sched}')
-    cmds = {}
+    table = {}
     for role, (pkg, exe) in NODES.items():
         args = ['--ros-args', '--params-file', params]
         for a in node_args[role]:
             args += ['-p', a]
-        try:
-            cmds[role] = run_command(pkg, exe, args, base)
-        except ShimError as e:
-            raise RuntimeError(f'cannot start {pkg} {exe}: {e} (run `make build`)') from None
+        table[role] = (pkg, exe, args)
+    return table
 
-    logs = {role: os.path.join(log_dir, f'{role}.log') for role in NODES}
-    procs: Dict[str, subprocess.Popen] = {}
-    # a killed node costs its dead time plus a restart (imports, gain synthesis, discovery)
-    default_timeout = _default_timeout(sc, mode) + sum(f.dur + 30.0 for f in sched.kills)
-    deadline = time.monotonic() + (timeout_s if timeout_s is not None else default_timeout)
-    t0 = time.monotonic()
-    prev_term = None
-    if threading.current_thread() is threading.main_thread():
-        def _on_term(signum, frame):
-            raise KeyboardInterrupt
-        prev_term = signal.signal(signal.SIGTERM, _on_term)
-    ok = False
 
-    def start(role, mode_='w'):
-        argv, env = cmds[role]
-        with open(logs[role], mode_, encoding='utf-8') as log:
-            # own session: a terminal's Ctrl-C reaches the launcher, which stops them in order
-            procs[role] = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                           stdin=subprocess.DEVNULL, start_new_session=True)
+class _GraphRun:
+    """The running processes of one graph run: start, kill and restart (faults), watch for the end."""
 
-    dead: Dict[str, float] = {}      # role -> wall time (monotonic) to restart it
-    injected: List[dict] = []
-    sim_log_pos = 0
-    try:
-        for role in cmds:
-            start(role)
+    def __init__(self, cmds, logs, sched, grace_s: float, log_dir: str):
+        self.cmds, self.logs, self.sched = cmds, logs, sched
+        self.grace_s, self.log_dir = grace_s, log_dir
+        self.procs: Dict[str, subprocess.Popen] = {}
+        self.dead: Dict[str, float] = {}      # role -> wall time (monotonic) to restart it
+        self.injected: List[dict] = []
+        self.sim_log_pos = 0
+        self.t0 = time.monotonic()
+
+    def start(self, role, mode='w'):
+        argv, env = self.cmds[role]
+        self.procs[role] = P.start(argv, env, self.logs[role], mode)
+
+    def start_all(self):
+        for role in self.cmds:
+            self.start(role)
+
+    def wait(self, deadline: float) -> None:
+        """Until the recorder has closed the bag (or the sim is long done); raises on a failure or timeout."""
         t_sim_done = None
         while True:
             time.sleep(0.05)
-            if sched.kills:
-                sim_log_pos, specs = _new_inject_lines(logs['sim'], sim_log_pos)
-                for spec in specs:
-                    f = next((f for f in sched.kills if f.spec() == spec), None)
-                    role = KILL_ROLE.get(f.kind) if f else None
-                    if role is None or role in dead:
-                        continue
-                    p = procs[role]
-                    if p.poll() is None:
-                        p.kill()       # SIGKILL: no clean-up, as a crash
-                        p.wait()
-                    dead[role] = time.monotonic() + f.dur
-                    injected.append({'fault': spec, 'role': role, 'killed_wall_s': time.monotonic() - t0})
-            for role, t_restart in list(dead.items()):
-                if time.monotonic() >= t_restart:
-                    del dead[role]
-                    with open(logs[role], 'a', encoding='utf-8') as log:
-                        log.write('\n--- launcher: restarted after an injected kill ---\n')
-                    start(role, 'a')
-                    for d in injected:
-                        if d['role'] == role and 'restarted_wall_s' not in d:
-                            d['restarted_wall_s'] = time.monotonic() - t0
-            rcs = {r: p.poll() for r, p in procs.items()}
-            for role, rc in rcs.items():
-                if rc is None or rc == 0 and role in ('sim', 'recorder') or role in dead:
-                    continue
-                exe = NODES[role][1]
-                line = _bad_input_line(logs[role], exe) if rc == 2 else None
-                if line:
-                    raise BadInput(line)
-                raise RuntimeError(f'{exe} exited with {rc} (log {logs[role]}):\n{_log_tail(logs[role])}')
+            if self.sched.kills:
+                self._kill_announced()
+            self._restart_due()
+            rcs = {r: p.poll() for r, p in self.procs.items()}
+            self._check_exits(rcs)
             if rcs['sim'] == 0 and t_sim_done is None:
                 t_sim_done = time.monotonic()
             if rcs['recorder'] == 0:
                 # The sim may still be waiting for its last acknowledgements.
                 try:
-                    rc_sim = procs['sim'].wait(timeout=15.0)
+                    rc_sim = self.procs['sim'].wait(timeout=15.0)
                 except subprocess.TimeoutExpired:
                     rc_sim = None
                 if rc_sim != 0:
-                    raise RuntimeError(f'recorder stopped before the sim finished (logs in {log_dir})')
-                break
+                    raise RuntimeError(f'recorder stopped before the sim finished (logs in {self.log_dir})')
+                return
             if t_sim_done is not None and time.monotonic() - t_sim_done > 30.0:
-                _stop(procs, ['recorder'], grace_s)  # it closes the bag on SIGINT
-                break
+                P.stop(self.procs, ['recorder'], self.grace_s)  # it closes the bag on SIGINT
+                return
             if time.monotonic() > deadline:
-                raise RuntimeError(f'graph run timed out after {time.monotonic() - t0:.0f} s '
-                                   f'(logs in {log_dir})')
-        ok = True
-    finally:
-        _stop(procs, ['sim', 'observer', 'mpc', 'recorder'], grace_s)
-        if prev_term is not None:
-            signal.signal(signal.SIGTERM, prev_term)
-    wall = time.monotonic() - t0
-    rcs = {r: p.returncode for r, p in procs.items()}
-    if not ok:  # pragma: no cover - raised above
-        raise RuntimeError('graph run failed')
-    if not os.path.isfile(os.path.join(tmp_bag, 'metadata.yaml')):
-        raise RuntimeError(f'the recorder left no complete bag (log {logs["recorder"]})')
-    final_bag = stage.commit()
-    return {'mode': mode, 'steps': sc.steps, 'bag': final_bag, 'params_file': params, 'logs': logs,
-            'returncodes': rcs, 'wall_s': wall, 'faults': str(sched), 'kills': injected,
-            **_bag_facts(final_bag)}
+                raise RuntimeError(f'graph run timed out after {time.monotonic() - self.t0:.0f} s '
+                                   f'(logs in {self.log_dir})')
+
+    def _kill_announced(self):
+        from ..faults import KILL_ROLE
+
+        self.sim_log_pos, specs = _new_inject_lines(self.logs['sim'], self.sim_log_pos)
+        for spec in specs:
+            f = next((f for f in self.sched.kills if f.spec() == spec), None)
+            role = KILL_ROLE.get(f.kind) if f else None
+            if role is None or role in self.dead:
+                continue
+            p = self.procs[role]
+            if p.poll() is None:
+                p.kill()       # SIGKILL: no clean-up, as a crash
+                p.wait()
+            self.dead[role] = time.monotonic() + f.dur
+            self.injected.append({'fault': spec, 'role': role, 'killed_wall_s': time.monotonic() - self.t0})
+
+    def _restart_due(self):
+        for role, t_restart in list(self.dead.items()):
+            if time.monotonic() >= t_restart:
+                del self.dead[role]
+                with open(self.logs[role], 'a', encoding='utf-8') as log:
+                    log.write('\n--- launcher: restarted after an injected kill ---\n')
+                self.start(role, 'a')
+                for d in self.injected:
+                    if d['role'] == role and 'restarted_wall_s' not in d:
+                        d['restarted_wall_s'] = time.monotonic() - self.t0
+
+    def _check_exits(self, rcs):
+        for role, rc in rcs.items():
+            if rc is None or rc == 0 and role in ('sim', 'recorder') or role in self.dead:
+                continue
+            P.check_exit(NODES[role][1], rc, self.logs[role])
 
 
 def _new_inject_lines(path: str, pos: int):

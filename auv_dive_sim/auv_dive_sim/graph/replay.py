@@ -47,9 +47,7 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
-import threading
 import time
 from dataclasses import dataclass, field, replace
 from typing import Dict, List, Optional, Tuple
@@ -60,6 +58,8 @@ from auv_dive_msgs_py import contract as C
 from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.ros_env import ensure_ros_env
 from auv_dive_msgs_py.scenario import Scenario
+
+from . import procs as P
 
 RERUN_MODES = ('observer', 'controller', 'both', 'none')
 #: Fresh outputs must equal the recorded ones to this (abs) for "reproduced".
@@ -261,16 +261,10 @@ class _Player:
 
 
 def _check_procs(procs: Dict[str, subprocess.Popen], logs: Dict[str, str]) -> None:
-    from .launcher import _bad_input_line, _log_tail
     for role, p in procs.items():
         rc = p.poll()
-        if rc is None:
-            continue
-        exe = NODE_OF[role][1]
-        line = _bad_input_line(logs[role], exe) if rc == 2 else None
-        if line:
-            raise BadInput(line)
-        raise RuntimeError(f'{exe} exited with {rc} during the replay (log {logs[role]}):\n{_log_tail(logs[role])}')
+        if rc is not None:
+            P.check_exit(NODE_OF[role][1], rc, logs[role], during=' during the replay')
 
 
 def _max_diff(fresh: Dict[int, bytes], recorded: Dict[int, object], topic: str, cls, deser) -> Optional[float]:
@@ -313,193 +307,227 @@ def run_replay(bag: str, rerun: str, out: Optional[str] = None, rate: Optional[f
                   progress=progress)
 
 
+@dataclass
+class _Loop:
+    """The lockstep loop's settings and its outcome."""
+
+    rate: Optional[float]
+    retry_s: float
+    step_timeout_s: float
+    deadline: float
+    log_dir: str
+    progress: object = None
+    retries: int = 0
+    wall: float = 0.0
+
+
 def _rerun(plan: ReplayPlan, out: str, rate, timeout_s, retry_s, step_timeout_s, ready_timeout_s,
            grace_s, progress) -> dict:
     ensure_ros_env()
     import rclpy
-    from rclpy.duration import Duration
     from rclpy.signals import SignalHandlerOptions
 
-    from auv_dive_msgs_py.bag import BagWriter
-    from auv_dive_msgs_py.convert import clock_msg
-    from rclpy.serialization import serialize_message
-
-    from ..bagio import SCENARIO_RECORD
-    from .launcher import _stop, write_params
-    from .ros2_shim import ShimError, run_command
+    from .launcher import write_params
     from ..rundir import Staging, write_json_atomic
 
     out = os.path.abspath(out)
     os.makedirs(out, exist_ok=True)
     stage = Staging(out)
-    tmp_bag = stage.bag
     log_dir = os.path.join(out, 'logs')
     os.makedirs(log_dir, exist_ok=True)
-    sc = plan.scenario
-    params = write_params(os.path.join(out, 'params.yaml'), sc, 'lockstep')
-    base = dict(os.environ)
-    base.setdefault('OPENBLAS_NUM_THREADS', '1')
-    base['PYTHONUNBUFFERED'] = '1'
+    params = write_params(os.path.join(out, 'params.yaml'), plan.scenario, 'lockstep')
     # The observer waits for u(k-1) at most u_wait_s before using the last command
     # (a sim that gave up on the MPC); in a replay u(k-1) always comes, so let it
     # wait as long as a step may take: a loaded machine must not change the numbers.
     extra = {'observer': ['-p', f'u_wait_s:={step_timeout_s:g}'], 'mpc': []}
-    cmds = {}
-    for role in plan.roles:
-        pkg, exe = NODE_OF[role]
-        try:
-            cmds[role] = run_command(pkg, exe, ['--ros-args', '--params-file', params,
-                                                '-p', 'use_sim_time:=true', *extra[role]], base)
-        except ShimError as e:
-            raise RuntimeError(f'cannot start {pkg} {exe}: {e} (run `make build`)') from None
+    cmds = P.commands({role: (*NODE_OF[role], ['--ros-args', '--params-file', params,
+                                               '-p', 'use_sim_time:=true', *extra[role]])
+                       for role in plan.roles}, P.node_env())
     logs = {role: os.path.join(log_dir, f'{role}.log') for role in plan.roles}
-
-    writer = BagWriter(tmp_bag)
-    writer.add_metadata(SCENARIO_RECORD, {'scenario': json.dumps(sc.to_dict())})
-    writer.add_metadata(REPLAY_RECORD, {'source': os.path.abspath(plan.bag), 'rerun': plan.rerun,
-                                        'steps': str(len(plan.steps))})
-    for t in (C.CLOCK, *plan.inputs, *([C.REFERENCE] if plan.rerun != 'observer' and plan.references else []),
-              *plan.outputs, *plan.passthrough):
-        writer.add_topic(t)
+    writer = _open_writer(plan, stage.bag)
 
     procs: Dict[str, subprocess.Popen] = {}
     ctx = rclpy.Context()
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     player = None
-    prev_term = None
-    if threading.current_thread() is threading.main_thread():
-        def _on_term(signum, frame):
-            raise KeyboardInterrupt
-        prev_term = signal.signal(signal.SIGTERM, _on_term)
     t_start = time.monotonic()
-    deadline = t_start + (timeout_s if timeout_s is not None else 90.0 + len(plan.steps) / 20.0)
-    retries = 0
+    loop = _Loop(rate, retry_s, step_timeout_s,
+                 t_start + (timeout_s if timeout_s is not None else 90.0 + len(plan.steps) / 20.0),
+                 log_dir, progress)
     ok = False
-    try:
-        player = _Player(plan, writer, ctx)
-        for role, (argv, env) in cmds.items():
-            with open(logs[role], 'w', encoding='utf-8') as log:
-                procs[role] = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                               stdin=subprocess.DEVNULL, start_new_session=True)
-        Ts_ns = sc.Ts_ns
-        refs = list(plan.references) if plan.rerun != 'observer' else []
-        # The first setpoint is latched: publish it now, matched nodes get it on discovery.
-        ri = 0
-        if refs and refs[0][0] <= plan.steps[0]:
-            player.publish(C.REFERENCE, refs[0][1], 0)
-            ri = 1
-        # 1. ready: the fresh nodes are matched with the player (and with each other)
-        t_ready = time.monotonic() + ready_timeout_s
-        while True:
-            need = player.missing()
-            if not need:
-                break
-            _check_procs(procs, logs)
-            if time.monotonic() > min(t_ready, deadline):
-                raise RuntimeError(f"fresh node(s) not ready after {time.monotonic() - t_start:.0f} s: "
-                                   f"waiting for {'; '.join(need)} (logs in {log_dir})")
-            player.spin(0.05)
-        if refs:
-            player.pubs[C.REFERENCE].wait_for_all_acked(Duration(seconds=5.0))
-        t_settle = time.monotonic() + 0.5   # for the fresh nodes' own endpoints to match (as sim_node)
-        while time.monotonic() < t_settle:
-            player.spin(0.05)
-        t_loop = time.monotonic()
-        # 2. lockstep
-        for i, k in enumerate(plan.steps):
-            t_ns = k * Ts_ns
-            if rate is not None:
-                due = t_loop + (k - plan.steps[0]) * sc.Ts / rate
-                while time.monotonic() < due:
-                    player.spin(min(0.05, max(0.0, due - time.monotonic())))
-            player.sim_ns = t_ns
-            player.publish(C.CLOCK, serialize_message(clock_msg(t_ns)), t_ns)
-            while ri < len(refs) and refs[ri][0] <= k:
-                player.publish(C.REFERENCE, refs[ri][1], t_ns)
-                ri += 1
-            step_inputs = []
-            if plan.rerun == 'observer':
-                if i and (k - 1) in plan.inputs[C.ELEVATOR_CMD]:
-                    # u(k-1) is a recorded input here, logged at t_k like the y(k) it goes with
-                    step_inputs.append((C.ELEVATOR_CMD, plan.inputs[C.ELEVATOR_CMD][k - 1]))
-                y_topic = next(t for t in plan.inputs if t != C.ELEVATOR_CMD)
-                step_inputs.append((y_topic, plan.inputs[y_topic][k]))
-            else:
-                t_in = next(iter(plan.inputs))
-                step_inputs.append((t_in, plan.inputs[t_in][k]))
-            for topic, data in step_inputs:
-                player.publish(topic, data, t_ns)
-            for topic, by_k in plan.passthrough.items():
-                if k in by_k:
-                    writer.write(topic, by_k[k], t_ns, t_ns)
-            now = time.monotonic()
-            t_retry, t_fail = now + retry_s, now + step_timeout_s
-            while any(k not in player.got[t] for t in plan.awaited):
-                player.spin(0.05)
-                now = time.monotonic()
-                if now > t_retry:
-                    _check_procs(procs, logs)
-                    # Re-send only what was lost: a sample every reader acknowledged is in
-                    # the fresh node's queue already, and a second copy of a y(k) the
-                    # observer still holds (waiting for u(k-1)) would be buffered twice.
-                    for topic, data in step_inputs:
-                        if not player.pubs[topic].wait_for_all_acked(Duration(seconds=0)):
-                            retries += 1
-                            player.publish(topic, data, t_ns, record=False)
-                    t_retry = now + retry_s
-                if now > t_fail or now > deadline:
-                    late = [t for t in plan.awaited if k not in player.got[t]]
-                    raise RuntimeError(f"no {', '.join(late)} for t = {t_ns / 1e9:.3f} s within "
-                                       f"{step_timeout_s:g} s (logs in {log_dir})")
-            if progress is not None and i % 500 == 0:
-                progress(i, len(plan.steps))
-        wall = time.monotonic() - t_loop
-        if plan.rerun == 'observer' and plan.steps[-1] in plan.inputs[C.ELEVATOR_CMD]:
-            # the recorded u(K-1) answers the last sample: record it so the bag is whole
-            writer.write(C.ELEVATOR_CMD, plan.inputs[C.ELEVATOR_CMD][plan.steps[-1]], t_ns, t_ns)
-        # 3. the diagnostics of the last steps (published right after the outputs)
-        t_end = time.monotonic() + 2.0
-        while time.monotonic() < t_end and any(len(player.got[t]) < len(plan.steps)
-                                                for t in plan.outputs):
-            player.spin(0.05)
-        ok = True
-    finally:
-        _stop(procs, list(procs), grace_s)
-        if player is not None:
-            player.close()
+    with P.sigterm_as_interrupt():
         try:
-            rclpy.try_shutdown(context=ctx)
-        except Exception:  # pragma: no cover - best effort
-            pass
-        writer.close()
-        if prev_term is not None:
-            signal.signal(signal.SIGTERM, prev_term)
-        if not ok:
-            stage.discard()
+            player = _Player(plan, writer, ctx)
+            for role, (argv, env) in cmds.items():
+                procs[role] = P.start(argv, env, logs[role])
+            refs = list(plan.references) if plan.rerun != 'observer' else []
+            ri = _wait_ready(player, procs, logs, refs, plan, ready_timeout_s, t_start, loop)
+            _lockstep(player, procs, logs, plan, refs, ri, writer, loop)
+            ok = True
+        finally:
+            P.stop(procs, list(procs), grace_s)
+            if player is not None:
+                player.close()
+            try:
+                rclpy.try_shutdown(context=ctx)
+            except Exception:  # pragma: no cover - best effort
+                pass
+            writer.close()
+            if not ok:
+                stage.discard()
     final_bag = stage.commit()
+    summary = _summary(plan, player, final_bag, loop, procs, logs, params)
+    write_json_atomic(os.path.join(out, 'replay.json'), summary)
+    return summary
+
+
+def _open_writer(plan: ReplayPlan, tmp_bag: str):
+    """The output bag: the scenario and replay records, every topic the replay writes."""
+    from auv_dive_msgs_py.bag import BagWriter
+
+    from ..bagio import SCENARIO_RECORD
+
+    writer = BagWriter(tmp_bag)
+    writer.add_metadata(SCENARIO_RECORD, {'scenario': json.dumps(plan.scenario.to_dict())})
+    writer.add_metadata(REPLAY_RECORD, {'source': os.path.abspath(plan.bag), 'rerun': plan.rerun,
+                                        'steps': str(len(plan.steps))})
+    for t in (C.CLOCK, *plan.inputs, *([C.REFERENCE] if plan.rerun != 'observer' and plan.references else []),
+              *plan.outputs, *plan.passthrough):
+        writer.add_topic(t)
+    return writer
+
+
+def _wait_ready(player, procs, logs, refs, plan: ReplayPlan, ready_timeout_s, t_start, loop: _Loop) -> int:
+    """Latch the first setpoint, wait until the fresh nodes are matched, settle; the next reference index."""
+    from rclpy.duration import Duration
+
+    # The first setpoint is latched: publish it now, matched nodes get it on discovery.
+    ri = 0
+    if refs and refs[0][0] <= plan.steps[0]:
+        player.publish(C.REFERENCE, refs[0][1], 0)
+        ri = 1
+    # 1. ready: the fresh nodes are matched with the player (and with each other)
+    t_ready = time.monotonic() + ready_timeout_s
+    while True:
+        need = player.missing()
+        if not need:
+            break
+        _check_procs(procs, logs)
+        if time.monotonic() > min(t_ready, loop.deadline):
+            raise RuntimeError(f"fresh node(s) not ready after {time.monotonic() - t_start:.0f} s: "
+                               f"waiting for {'; '.join(need)} (logs in {loop.log_dir})")
+        player.spin(0.05)
+    if refs:
+        player.pubs[C.REFERENCE].wait_for_all_acked(Duration(seconds=5.0))
+    t_settle = time.monotonic() + 0.5   # for the fresh nodes' own endpoints to match (as sim_node)
+    while time.monotonic() < t_settle:
+        player.spin(0.05)
+    return ri
+
+
+def _step_inputs(plan: ReplayPlan, i: int, k: int) -> list:
+    """[(topic, recorded CDR)] published at t_k after /clock and the reference."""
+    step_inputs = []
+    if plan.rerun == 'observer':
+        if i and (k - 1) in plan.inputs[C.ELEVATOR_CMD]:
+            # u(k-1) is a recorded input here, logged at t_k like the y(k) it goes with
+            step_inputs.append((C.ELEVATOR_CMD, plan.inputs[C.ELEVATOR_CMD][k - 1]))
+        y_topic = next(t for t in plan.inputs if t != C.ELEVATOR_CMD)
+        step_inputs.append((y_topic, plan.inputs[y_topic][k]))
+    else:
+        t_in = next(iter(plan.inputs))
+        step_inputs.append((t_in, plan.inputs[t_in][k]))
+    return step_inputs
+
+
+def _lockstep(player, procs, logs, plan: ReplayPlan, refs, ri: int, writer, loop: _Loop) -> None:
+    """2. one sample at a time: publish t_k's inputs, wait for the awaited outputs (retry, time out)."""
+    from auv_dive_msgs_py.convert import clock_msg
+    from rclpy.serialization import serialize_message
+
+    sc = plan.scenario
+    Ts_ns = sc.Ts_ns
+    t_loop = time.monotonic()
+    for i, k in enumerate(plan.steps):
+        t_ns = k * Ts_ns
+        if loop.rate is not None:
+            due = t_loop + (k - plan.steps[0]) * sc.Ts / loop.rate
+            while time.monotonic() < due:
+                player.spin(min(0.05, max(0.0, due - time.monotonic())))
+        player.sim_ns = t_ns
+        player.publish(C.CLOCK, serialize_message(clock_msg(t_ns)), t_ns)
+        while ri < len(refs) and refs[ri][0] <= k:
+            player.publish(C.REFERENCE, refs[ri][1], t_ns)
+            ri += 1
+        step_inputs = _step_inputs(plan, i, k)
+        for topic, data in step_inputs:
+            player.publish(topic, data, t_ns)
+        for topic, by_k in plan.passthrough.items():
+            if k in by_k:
+                writer.write(topic, by_k[k], t_ns, t_ns)
+        _await_outputs(player, procs, logs, plan, k, t_ns, step_inputs, loop)
+        if loop.progress is not None and i % 500 == 0:
+            loop.progress(i, len(plan.steps))
+    loop.wall = time.monotonic() - t_loop
+    if plan.rerun == 'observer' and plan.steps[-1] in plan.inputs[C.ELEVATOR_CMD]:
+        # the recorded u(K-1) answers the last sample: record it so the bag is whole
+        writer.write(C.ELEVATOR_CMD, plan.inputs[C.ELEVATOR_CMD][plan.steps[-1]], t_ns, t_ns)
+    # 3. the diagnostics of the last steps (published right after the outputs)
+    t_end = time.monotonic() + 2.0
+    while time.monotonic() < t_end and any(len(player.got[t]) < len(plan.steps)
+                                            for t in plan.outputs):
+        player.spin(0.05)
+
+
+def _await_outputs(player, procs, logs, plan: ReplayPlan, k, t_ns, step_inputs, loop: _Loop) -> None:
+    from rclpy.duration import Duration
+
+    now = time.monotonic()
+    t_retry, t_fail = now + loop.retry_s, now + loop.step_timeout_s
+    while any(k not in player.got[t] for t in plan.awaited):
+        player.spin(0.05)
+        now = time.monotonic()
+        if now > t_retry:
+            _check_procs(procs, logs)
+            # Re-send only what was lost: a sample every reader acknowledged is in
+            # the fresh node's queue already, and a second copy of a y(k) the
+            # observer still holds (waiting for u(k-1)) would be buffered twice.
+            for topic, data in step_inputs:
+                if not player.pubs[topic].wait_for_all_acked(Duration(seconds=0)):
+                    loop.retries += 1
+                    player.publish(topic, data, t_ns, record=False)
+            t_retry = now + loop.retry_s
+        if now > t_fail or now > loop.deadline:
+            late = [t for t in plan.awaited if k not in player.got[t]]
+            raise RuntimeError(f"no {', '.join(late)} for t = {t_ns / 1e9:.3f} s within "
+                               f"{loop.step_timeout_s:g} s (logs in {loop.log_dir})")
+
+
+def _summary(plan: ReplayPlan, player, final_bag, loop: _Loop, procs, logs, params) -> dict:
+    """replay.json: speed, counts, the fresh nodes' non-OK statuses, |fresh - recorded|."""
     from rclpy.serialization import deserialize_message
+
+    sc = plan.scenario
     diffs = {t: _max_diff(player.got[t], plan.recorded.get(t, {}), t, player.classes[t], deserialize_message)
              for t in plan.awaited}
     known = [d for d in diffs.values() if d is not None]
     n = len(plan.steps)
-    faults = _node_faults(player, deserialize_message)
-    summary = {
+    wall = loop.wall
+    return {
         'source': os.path.abspath(plan.bag), 'rerun': plan.rerun, 'bag': final_bag,
         'scenario': sc.to_dict(), 'scenario_from_bag': plan.scenario_from_bag,
         'notes': plan.notes, 'source_truncated': plan.source_truncated,
         'steps': n, 'first_t_s': plan.steps[0] * sc.Ts, 'skipped_tail': plan.skipped_tail,
-        'wall_s': wall, 'steps_per_s': n / wall if wall > 0 else None, 'retries': retries,
-        'rate': rate,
+        'wall_s': wall, 'steps_per_s': n / wall if wall > 0 else None, 'retries': loop.retries,
+        'rate': loop.rate,
         'counts': {t: len(v) for t, v in player.got.items()},
-        'node_faults': faults,
+        'node_faults': _node_faults(player, deserialize_message),
         'max_abs_diff': diffs, 'tolerance': REPRODUCE_TOL,
         'reproduced': bool(known) and all(d <= REPRODUCE_TOL for d in known)
         and all(len(plan.recorded.get(t, {})) > 0 for t in plan.awaited),
         'returncodes': {r: p.returncode for r, p in procs.items()},
         'logs': logs, 'params_file': params,
     }
-    write_json_atomic(os.path.join(out, 'replay.json'), summary)
-    return summary
 
 
 def _node_faults(player, deser) -> dict:

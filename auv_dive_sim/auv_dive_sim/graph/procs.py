@@ -1,0 +1,110 @@
+"""Node processes, shared by the launcher and the replay: start them the `ros2 run` way, watch them, stop them.
+
+* ``commands(table, env)``: each role's argv and environment from
+  ``ros2_shim.run_command`` (ament index lookup in a sourced-workspace
+  environment), a RuntimeError naming `make build` if one is not built;
+* ``start``: its own session (a terminal's Ctrl-C reaches the caller, which
+  stops the nodes in order), stdout and stderr to the role's log;
+* ``check_exit``: a node that exited with 2 said why in one ``exe: reason``
+  line (BadInput); any other exit is a RuntimeError with the log's tail;
+* ``stop``: SIGINT, then SIGTERM after grace_s, then SIGKILL, waiting for each;
+* ``sigterm_as_interrupt``: a SIGTERM of the caller stops everything the same
+  way as Ctrl-C (through the callers' ``finally``).
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import threading
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from auv_dive_msgs_py.errors import BadInput
+
+from .ros2_shim import ShimError, run_command
+
+
+def node_env(extra: Optional[Dict[str, str]] = None) -> Dict[str, str]:
+    """The caller's environment (ROS_DOMAIN_ID and discovery untouched) for node processes."""
+    base = dict(os.environ)
+    base.update({k: str(v) for k, v in (extra or {}).items()})
+    base.setdefault('OPENBLAS_NUM_THREADS', '1')
+    base['PYTHONUNBUFFERED'] = '1'
+    return base
+
+
+def commands(table: Dict[str, Tuple[str, str, Sequence[str]]], env: Dict[str, str]):
+    """{role: (argv, env)} for {role: (package, executable, args)}."""
+    cmds = {}
+    for role, (pkg, exe, args) in table.items():
+        try:
+            cmds[role] = run_command(pkg, exe, list(args), env)
+        except ShimError as e:
+            raise RuntimeError(f'cannot start {pkg} {exe}: {e} (run `make build`)') from None
+    return cmds
+
+
+def start(argv: List[str], env: Dict[str, str], log_path: str, mode: str = 'w') -> subprocess.Popen:
+    with open(log_path, mode, encoding='utf-8') as log:
+        # own session: a terminal's Ctrl-C reaches the caller, which stops them in order
+        return subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def stop(procs: Dict[str, subprocess.Popen], names: List[str], grace_s: float) -> None:
+    """SIGINT, then SIGTERM after grace_s, then SIGKILL; waits for each (never leaves one behind)."""
+    live = [n for n in names if procs.get(n) is not None and procs[n].poll() is None]
+    for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
+        for n in live:
+            try:
+                procs[n].send_signal(sig)
+            except ProcessLookupError:
+                pass
+        t_end = time.monotonic() + wait
+        while time.monotonic() < t_end and any(procs[n].poll() is None for n in live):
+            time.sleep(0.05)
+        live = [n for n in live if procs[n].poll() is None]
+        if not live:
+            return
+
+
+def log_tail(path: str, n: int = 15) -> str:
+    try:
+        with open(path, encoding='utf-8', errors='replace') as f:
+            return ''.join(f.readlines()[-n:])
+    except OSError:
+        return ''
+
+
+def bad_input_line(path: str, exe: str) -> Optional[str]:
+    try:
+        with open(path, encoding='utf-8', errors='replace') as f:
+            lines = [ln.strip() for ln in f if ln.strip().startswith(f'{exe}: ')]
+    except OSError:
+        return None
+    return lines[-1] if lines else None
+
+
+def check_exit(exe: str, rc: int, log_path: str, during: str = '') -> None:
+    """Raise for a node that exited with rc: BadInput (its one line) for 2, else RuntimeError."""
+    line = bad_input_line(log_path, exe) if rc == 2 else None
+    if line:
+        raise BadInput(line)
+    raise RuntimeError(f'{exe} exited with {rc}{during} (log {log_path}):\n{log_tail(log_path)}')
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """In the main thread, SIGTERM raises KeyboardInterrupt (so a ``finally`` stops the nodes)."""
+    prev = None
+    if threading.current_thread() is threading.main_thread():
+        def _on_term(signum, frame):
+            raise KeyboardInterrupt
+        prev = signal.signal(signal.SIGTERM, _on_term)
+    try:
+        yield
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGTERM, prev)
