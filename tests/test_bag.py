@@ -230,7 +230,7 @@ def test_message_definition_order_and_closure():
                 if len(tokens) < 2:
                     continue
                 ftype = re.sub(r'(\[.*\]|<=.*)$', '', tokens[0])
-                if ftype in B._PRIMITIVES:
+                if ftype in B.msgdefs._PRIMITIVES:
                     continue
                 full_name = ftype if '/' in ftype else f'{pkg}/{ftype}'
                 assert full_name in names, (t, full_name)
