@@ -151,7 +151,7 @@ def test_controller_and_gate_config_checks():
     """Np < Nu and min > max bounds are rejected by the validated configs (in process)."""
     from auv_dive_msgs_py.errors import BadInput
     from auv_dive_msgs_py.model import get_model
-    from auv_dive_msgs_py.node_common import MeasurementGate
+    from auv_dive_observer.gate import MeasurementGate
     from auv_dive_mpc import make_controller
 
     m = get_model("paper", 0.01)

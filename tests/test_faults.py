@@ -52,7 +52,7 @@ def test_parse_and_schedule():
 
 
 def test_measurement_gate():
-    from auv_dive_msgs_py.node_common import MeasurementGate
+    from auv_dive_observer.gate import MeasurementGate
 
     g = MeasurementGate(stale_samples=3, reacquire_samples=4)
     assert g.check([1.0, 0.0], None) == (True, None, False)

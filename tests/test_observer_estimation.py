@@ -7,8 +7,8 @@ from scipy.linalg import solve_discrete_are
 
 from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.model import get_model
-from auv_dive_observer.gain import make_observer
-from auv_dive_observer.nroo import GTerm
+from auv_dive_observer import make_observer
+from auv_dive_observer.base import GTerm
 
 DEG = np.pi / 180
 

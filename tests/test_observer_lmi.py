@@ -80,7 +80,7 @@ def test_existence_fails_on_bad_system():
     # ... and make_observer refuses such a model too.
     from dataclasses import replace
 
-    from auv_dive_observer.gain import make_observer
+    from auv_dive_observer import make_observer
     bad = replace(get_model("paper"), A=A, D_printed=D)
     with pytest.raises(BadInput):
         make_observer("nroo", bad)

@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from auv_dive_msgs_py.model import get_model
-from auv_dive_msgs_py.node_common import MeasurementGate
+from auv_dive_observer.gate import MeasurementGate
 
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])

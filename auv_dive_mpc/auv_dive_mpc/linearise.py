@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
+
 LINEARISATIONS = ("printed", "affine")
 
 
@@ -46,13 +48,9 @@ def linearise_fast(A: np.ndarray, g_coeffs: np.ndarray, xhat, form: str,
     """
     x1 = float(xhat[0])
     x2 = float(xhat[1])
-    a1, a2 = abs(x1), abs(x2)
     G = g_coeffs
     # eq. (44): d(x|x|)/dx = |x| + x sgn(x) = 2|x|
-    j00 = 2.0 * G[0, 0] * a1 + G[0, 2] * x2
-    j01 = 2.0 * G[0, 1] * a2 + G[0, 2] * x1
-    j10 = 2.0 * G[1, 0] * a1 + G[1, 2] * x2
-    j11 = 2.0 * G[1, 1] * a2 + G[1, 2] * x1
+    j00, j01, j10, j11 = g_jacobian_rows(G, x1, x2)
     Abar_out[...] = A
     Abar_out[0, 0] += j00
     Abar_out[0, 1] += j01
@@ -60,8 +58,6 @@ def linearise_fast(A: np.ndarray, g_coeffs: np.ndarray, xhat, form: str,
     Abar_out[1, 1] += j11
     c_out[...] = 0.0
     if form == "affine":
-        b1, b2, b3 = x1 * a1, x2 * a2, x1 * x2
-        g0 = G[0, 0] * b1 + G[0, 1] * b2 + G[0, 2] * b3
-        g1 = G[1, 0] * b1 + G[1, 1] * b2 + G[1, 2] * b3
+        g0, g1 = g_rows(G, x1, x2)
         c_out[0] = g0 - (j00 * x1 + j01 * x2)
         c_out[1] = g1 - (j10 * x1 + j11 * x2)

@@ -14,7 +14,9 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
-from .mpc import FEAS_TOL, ControllerBase, StepResult
+from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
+
+from .base import FEAS_TOL, ControllerBase, StepResult
 from .tuning import MpcConfig
 
 
@@ -53,14 +55,8 @@ class Nmpc(ControllerBase):
             Ti = self._Tul[i]
             u = u_prev + sum(dul[j] * Ti[j] for j in rn)
             x1, x2 = x[0], x[1]
-            a1, a2 = abs(x1), abs(x2)
-            b1, b2, b3 = x1 * a1, x2 * a2, x1 * x2
-            g0 = G[0][0] * b1 + G[0][1] * b2 + G[0][2] * b3
-            g1 = G[1][0] * b1 + G[1][1] * b2 + G[1][2] * b3
-            j00 = 2.0 * G[0][0] * a1 + G[0][2] * x2
-            j01 = 2.0 * G[0][1] * a2 + G[0][2] * x1
-            j10 = 2.0 * G[1][0] * a1 + G[1][2] * x2
-            j11 = 2.0 * G[1][1] * a2 + G[1][2] * x1
+            g0, g1 = g_rows(G, x1, x2)
+            j00, j01, j10, j11 = g_jacobian_rows(G, x1, x2)
             xn = [A[r][0] * x[0] + A[r][1] * x[1] + A[r][2] * x[2] + A[r][3] * x[3] + B[r] * u + cc[r]
                   for r in range(4)]
             xn[0] += g0
@@ -149,8 +145,9 @@ class Nmpc(ControllerBase):
         self.x_prev = x
         self.du_prev = du
         status = "optimal" if ok else ("slsqp: " + msg)[:60]
-        return StepResult(delta, nit, ok, active, viol, fallback,
-                          (time.perf_counter_ns() - t0) / 1e3, status, du)
+        return StepResult(delta=delta, iterations=nit, converged=ok, active_constraints=active,
+                          max_violation=viol, fallback=fallback,
+                          solve_time_us=(time.perf_counter_ns() - t0) / 1e3, status=status, du=du)
 
     def _warm_start(self) -> np.ndarray:
         """The previous plan shifted by one control step (E: receding horizon)."""

@@ -1,44 +1,25 @@
 """mpc_node: /auv/state_estimate (+ /auv/reference) -> /auv/elevator_cmd.
 
-A thin rclpy wrapper over ``make_controller`` (MPC-NMOL or NMPC), built exactly
-as the in-process runner builds it.  Each estimate is answered in its
-callback by one controller step; the command carries the estimate's stamp
-(SPEC s4) and /auv/mpc/diagnostics the solver figures of that step (solve
-time, QP iterations, converged, active constraints, violation, fallback).
+A thin rclpy wrapper: it declares the parameters, builds the controller exactly
+as the in-process runner builds it (``make_controller``), converts each message
+and hands it to an :class:`~auv_dive_mpc.session.MpcSession`, which answers
+each estimate with one controller step and holds the fault handling
+(retransmissions, stale estimates, gaps, restarts; see there), and publishes
+what the session returns.  The command carries the estimate's stamp (SPEC s4)
+and /auv/mpc/diagnostics the solver figures of that step.
 
 The setpoint starts at the parameters (z_ref m, theta_ref_deg deg) and follows
 /auv/reference (latched, so a setpoint published before this node started is
-received too).  An estimate whose stamp was already answered (a lockstep
-retransmission) gets the same command again without a new solve: the
-controller is stateful (u(k-1), warm start), so solving twice would change it.
-
-Run-time faults (WARN on /auv/mpc/diagnostics, message naming what happened;
-a command is published for every estimate):
-
-* non-finite estimate: the command is held (the core's 'nonfinite-state'
-  fallback: delta(k) = delta(k-1), within the limits);
-* stale estimate: an estimate the observer marks as a prediction (the
-  unobserved variance on its covariance diagonal, see observer_node) for
-  longer than ``max_coast_s`` of sample time in a row: the command is held
-  (delta(k) = delta(k-1), no solve) until a corrected estimate arrives;
-* a gap in the estimate stamps (dropped measurements, a dead observer): the
-  sim held the last command meanwhile; reported, then controlled as usual;
-* a QP that did not converge or whose result violates the constraints: the
-  core's fallback (clip to the input and rate box), reported with its status;
-* any other exception in the controller step: ERROR status, command held;
-* started (or restarted after a kill) at t > 0: u(k-1) is taken from the
-  sim's last 'holding' status on /auv/sim/diagnostics (the command the plant
-  is holding), else 0 (E14), and said so.
+received too).
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 
 import numpy as np
 
-from auv_dive_msgs_py import node_common as nc
+from auv_dive_msgs_py import node as nc
 from auv_dive_msgs_py.ros_env import ensure_ros_env
 
 ensure_ros_env()
@@ -49,6 +30,8 @@ from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
 from auv_dive_msgs_py.model import get_model  # noqa: E402
 
+from .session import Command, MpcSession, is_uncorrected  # noqa: E402
+
 NODE_PARAMS = {'max_coast_s': 0.25, 'expect_subscribers': 0}
 
 
@@ -56,13 +39,14 @@ class MpcNode(nc.AnsweringNode, Node):
     def __init__(self, argv=None):
         super().__init__('mpc', automatically_declare_parameters_from_overrides=False)
         p = self._setup(NODE_PARAMS)
-        max_coast = p['max_coast_s']
-        self.max_coast_ns = int(round(1e9 * max(0.0, nc.as_float('max_coast_s', max_coast))))
+        max_coast_ns = int(round(1e9 * max(0.0, nc.as_float('max_coast_s', p['max_coast_s']))))
         from auv_dive_mpc import make_controller
         # The same call as auv_dive_sim.runner.build_controller.
-        self.ctrl = make_controller(self.sc.controller, get_model(self.sc.plant, self.sc.Ts),
-                                    tuning=self.sc.tuning)
-        self.ref = np.array([self.sc.z_ref, np.deg2rad(self.sc.theta_ref_deg)])
+        ctrl = make_controller(self.sc.controller, get_model(self.sc.plant, self.sc.Ts), tuning=self.sc.tuning)
+        self.session = MpcSession(
+            ctrl, [self.sc.z_ref, np.deg2rad(self.sc.theta_ref_deg)], self.sc.Ts_ns,
+            max_coast_ns=max_coast_ns, t_start=time.monotonic(),
+            join_wait=self.mode == 'lockstep' and self.expect_subscribers > 0)
         self.pub = self.create_publisher(cv.JointState, C.ELEVATOR_CMD, C.qos_profile(C.ELEVATOR_CMD))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.MPC_DIAGNOSTICS,
                                           C.qos_profile(C.MPC_DIAGNOSTICS))
@@ -71,21 +55,14 @@ class MpcNode(nc.AnsweringNode, Node):
         self.create_subscription(cv.PoseStamped, C.REFERENCE, self._on_ref, C.qos_profile(C.REFERENCE))
         self.create_subscription(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, self._on_sim_diag,
                                  C.qos_profile(C.SIM_DIAGNOSTICS))
-        self.answered = {}   # t_ns -> delta of the last few samples
-        self.count = 0
-        self.last_t = None        # stamp of the last estimate answered
-        self.coast_since = None   # stamp of the first of a run of uncorrected estimates
-        self.sim_held = None      # the command the sim last said it holds (rad)
-        self.t_start = time.monotonic()
 
+    # --- inputs: convert, hand to the session, publish what it returns -----------
     def _on_sim_diag(self, msg):
         try:
             d = cv.diagnostics_to_dict(msg)
         except nc.BadInput:
             return
-        held = d['values'].get('held')
-        if isinstance(held, (int, float)) and math.isfinite(held):
-            self.sim_held = float(held)
+        self.session.on_sim_status(d['values'])
 
     def _on_ref(self, msg):
         try:
@@ -93,23 +70,13 @@ class MpcNode(nc.AnsweringNode, Node):
         except nc.BadInput as e:
             self.get_logger().warn(f'ignored reference: {e}')
             return
-        if not np.all(np.isfinite(r)):
-            self.get_logger().warn(f'ignored non-finite reference {r.tolist()}')
-            return
-        try:
-            r = self.ctrl._check_ref(r)   # the bounds of this controller's tuning
-        except nc.BadInput as e:
-            self.get_logger().warn(f'ignored reference: {e}')
-            return
-        self.ref = r
+        warning = self.session.set_reference(r)
+        if warning:
+            self.get_logger().warn(warning)
 
     def _on_xhat(self, msg):
-        if getattr(self, '_drain_queue', None) is not None:
+        if self._drain_queue is not None:
             self._drain_queue.append(msg)
-            return
-        t_ns = cv.header_ns(msg)
-        if t_ns in self.answered:
-            self.pub.publish(cv.elevator_msg(t_ns, self.answered[t_ns]))
             return
         p, v = msg.pose.pose, msg.twist.twist
         try:
@@ -118,83 +85,20 @@ class MpcNode(nc.AnsweringNode, Node):
         except nc.BadInput:
             theta = float('nan')  # the core holds on a non-finite estimate
         xhat = np.array([v.linear.z, v.angular.y, p.position.z, theta], float)
-        uncorrected = msg.pose.covariance[14] >= 0.5 * cv.UNOBSERVED_VARIANCE  # [z, z] entry
-        notes, faults = [], []
-        if (self.last_t is None and t_ns > 0 and self.sim_held is None and self.mode == 'lockstep'
-                and self.expect_subscribers > 0 and time.monotonic() < self.t_start + 2.0):
-            # Joined a running lockstep graph without knowing the command the plant
-            # holds: let the sim retransmit (its retry status carries 'held') first.
-            return
-        if self.last_t is None and t_ns > 0:
-            faults.append('restart')
-            if self.sim_held is not None:
-                self.ctrl.u_prev = min(max(self.sim_held, self.ctrl.u_min), self.ctrl.u_max)
-                notes.append(f'started at t = {t_ns / 1e9:.3f} s: u(k-1) = {self.ctrl.u_prev:.6g} rad, '
-                             "the command the sim holds")
-            else:
-                notes.append(f'started at t = {t_ns / 1e9:.3f} s: u(k-1) unknown, taken as 0 (E14)')
-        elif self.last_t is not None and t_ns - self.last_t > self.sc.Ts_ns:
-            n = (t_ns - self.last_t) // self.sc.Ts_ns - 1
-            faults.append(f'estimate_gap_{n}')
-            notes.append(f'{n} sample(s) without an estimate before this one (the sim held the command)')
-        if uncorrected:
-            self.coast_since = t_ns if self.coast_since is None else self.coast_since
-        else:
-            self.coast_since = None
-        stale = uncorrected and t_ns - self.coast_since >= self.max_coast_ns
-        level = cv.OK
-        if stale:
-            values, u, status = self._hold(t_ns)
-            faults.append('stale_estimate')
-            notes.append(f'estimate not corrected by a measurement for {(t_ns - self.coast_since) / 1e9:.3f} s '
-                         f'(> max_coast_s): holding {u:.6g} rad')
-        else:
-            try:
-                res = self.ctrl.step(xhat, self.ref)
-                u = float(res.delta)
-                values = nc.controller_diag_values(res)
-                status = str(res.status)
-                if res.fallback == 'nonfinite-state':
-                    faults.append('nonfinite_estimate')
-                    notes.append(f'non-finite estimate {xhat.tolist()}: holding {u:.6g} rad')
-                elif res.fallback:
-                    faults.append(res.fallback)
-                    notes.append(f'QP {res.status}: fallback {res.fallback}, command {u:.6g} rad')
-                if not math.isfinite(u):   # never sent: hold instead
-                    raise ValueError(f'controller returned {u!r}')
-            except Exception as e:  # noqa: BLE001 - a node must keep answering
-                values, u, status = self._hold(t_ns)
-                faults.append('controller_error')
-                notes.append(f'controller step failed ({type(e).__name__}: {e}): holding {u:.6g} rad')
-                level = cv.ERROR
-        self.pub.publish(cv.elevator_msg(t_ns, u))
-        self.answered[t_ns] = u
-        if len(self.answered) > 16:
-            del self.answered[min(self.answered)]
-        self.last_t = t_ns
-        self.count += 1
-        values['z_ref'] = float(self.ref[0])
-        values['theta_ref'] = float(self.ref[1])
-        if faults:
-            values['fault'] = ','.join(faults)
-            level = max(level, cv.WARN)
-            status = '; '.join(notes) if notes else status
-        self.diag.publish(cv.diagnostics_msg(t_ns, 'auv_dive_mpc', level=level,
-                                             message=status, values=values))
-
-    def _hold(self, t_ns):
-        """delta(k) = delta(k-1), inside the input box; no solve (diag values, u, status)."""
-        c = self.ctrl
-        u = float(min(max(c.u_prev, c.u_min), c.u_max)) if math.isfinite(c.u_prev) else 0.0
-        c.u_prev = u
-        if hasattr(c, 'x_prev'):
-            c.x_prev = None   # the disturbance estimate would span the gap
-        values = {'solve_time_us': 0.0, 'qp_iterations': 0, 'converged': False, 'active_constraints': 0,
-                  'max_violation': 0.0, 'fallback': 'hold'}
-        return values, u, "hold"
+        uncorrected = is_uncorrected(msg.pose.covariance[14])  # the [z, z] entry
+        self._publish(self.session.on_estimate(cv.header_ns(msg), xhat, uncorrected, time.monotonic()))
 
     def _answer(self, msg):
         self._on_xhat(msg)
+
+    # --- outputs ------------------------------------------------------------------
+    def _publish(self, outputs):
+        for o in outputs:
+            if isinstance(o, Command):
+                self.pub.publish(cv.elevator_msg(o.t_ns, o.delta))
+            else:
+                self.diag.publish(cv.diagnostics_msg(o.t_ns, 'auv_dive_mpc', level=o.level,
+                                                     message=o.message, values=o.values))
 
 
 def main(args=None) -> int:

@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 
-from auv_dive_msgs_py.errors import BadInput, as_number
+from auv_dive_msgs_py.errors import BadInput, as_integer, as_number
+from auv_dive_msgs_py.model import DELTA_MAX_RAD, DELTA_RATE_MAX_RAD_S
 
 LINEARISATIONS = ("printed", "affine")
 QP_SOLVERS = ("hildreth", "daqp")
@@ -53,8 +54,8 @@ class MpcConfig:
     q_pitch: float = 1.0
     r: float = 10.0
     terminal_weight: float = 1.0
-    delta_max_rad: float = math.radians(30.0)
-    rate_max_rad_s: float = math.radians(5.0)
+    delta_max_rad: float = DELTA_MAX_RAD
+    rate_max_rad_s: float = DELTA_RATE_MAX_RAD_S
     theta_min_rad: float = -math.radians(90.0)
     theta_max_rad: float = math.radians(90.0)
     z_min: float | None = None
@@ -68,31 +69,18 @@ class MpcConfig:
 
     def __post_init__(self):
         for name in ("Np", "Nu", "move_block", "hildreth_max_iter"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int):
-                if isinstance(v, float) and v.is_integer():
-                    object.__setattr__(self, name, int(v))
-                else:
-                    raise BadInput(f"{name} must be an integer, got {v!r}")
-            if getattr(self, name) < 1:
-                raise BadInput(f"{name} must be >= 1, got {v!r}")
+            object.__setattr__(self, name, as_integer(name, getattr(self, name), lo=1))
         if self.Np < self.Nu:
             raise BadInput(f"Np ({self.Np}) must be >= Nu ({self.Nu})")
         if self.Np < self.Nu * self.move_block:
             raise BadInput(f"Np ({self.Np}) must be >= Nu * move_block ({self.Nu} * {self.move_block})")
         for name in ("q_depth", "q_pitch", "r", "terminal_weight", "delta_max_rad",
                      "rate_max_rad_s", "hildreth_tol"):
-            v = _num(name, getattr(self, name))
-            if v <= 0:
-                raise BadInput(f"{name} must be > 0, got {v!r}")
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, as_number(name, getattr(self, name), positive=True))
         if self.Tp is not None:
-            v = _num("Tp", self.Tp)
-            if v <= 0:
-                raise BadInput(f"Tp must be > 0, got {v!r}")
-            object.__setattr__(self, "Tp", v)
-        tmin = _num("theta_min_rad", self.theta_min_rad)
-        tmax = _num("theta_max_rad", self.theta_max_rad)
+            object.__setattr__(self, "Tp", as_number("Tp", self.Tp, positive=True))
+        tmin = as_number("theta_min_rad", self.theta_min_rad)
+        tmax = as_number("theta_max_rad", self.theta_max_rad)
         if tmin > tmax:
             raise BadInput(f"theta_min_rad ({tmin}) > theta_max_rad ({tmax})")
         object.__setattr__(self, "theta_min_rad", tmin)
@@ -100,7 +88,7 @@ class MpcConfig:
         for name in ("z_min", "z_max"):
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, _num(name, v))
+                object.__setattr__(self, name, as_number(name, v))
         if self.z_min is not None and self.z_max is not None and self.z_min > self.z_max:
             raise BadInput(f"z_min ({self.z_min}) > z_max ({self.z_max})")
         if self.linearisation not in LINEARISATIONS:
@@ -121,10 +109,6 @@ class MpcConfig:
 
     def prediction_step(self, Ts: float) -> float:
         return Ts if self.Tp is None else self.Tp
-
-
-def _num(name: str, v) -> float:
-    return as_number(name, v)
 
 
 #: The printed configuration of section 5.2 (eq. 75), exactly.

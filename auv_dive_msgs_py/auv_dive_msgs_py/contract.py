@@ -35,6 +35,14 @@ SIM_DIAGNOSTICS = '/auv/sim/diagnostics'
 ELEVATOR_JOINT = 'elevator'
 HARDWARE_ID = 'auv_dive'
 
+#: Variance (m^2 or rad^2) put on the covariance diagonal for degrees of freedom
+#: nobody estimates; on an estimate's [z, z] entry it marks a prediction that no
+#: measurement corrected (observer -> MPC, see convert).
+UNOBSERVED_VARIANCE = 1.0e6
+
+# DiagnosticStatus levels (the message's byte constants, as ints)
+DIAG_OK, DIAG_WARN, DIAG_ERROR, DIAG_STALE = 0, 1, 2, 3
+
 # --- QoS ----------------------------------------------------------------------
 RELIABLE = 'reliable'
 BEST_EFFORT = 'best_effort'
@@ -157,6 +165,43 @@ def type_class(type_str: str):
         return getattr(mod, name)
     except (ImportError, AttributeError):
         raise BadInput(f'message type {type_str!r} is not installed') from None
+
+
+# --- graph mode, bag records, diagnostic keys ----------------------------------
+#: How the graph advances: the sim waits for each answer (lockstep) or runs on the wall clock.
+MODES = ('lockstep', 'realtime')
+#: Name of the MCAP metadata record that holds the run's Scenario (JSON).
+SCENARIO_RECORD = 'auv_dive_scenario'
+#: Per-step controller figures on /auv/mpc/diagnostics (the same keys in process and in the node).
+CONTROLLER_DIAG_KEYS = ('solve_time_us', 'qp_iterations', 'converged', 'active_constraints',
+                        'max_violation', 'fallback')
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    """One DiagnosticStatus as plain data (what a node session asks its node to publish)."""
+    t_ns: int
+    level: int
+    message: str
+    values: dict
+
+
+def check_mode(mode) -> str:
+    if mode not in MODES:
+        raise BadInput(f"unknown mode {mode!r} (choose from {', '.join(MODES)})")
+    return mode
+
+
+def controller_diag_values(res) -> dict:
+    """CONTROLLER_DIAG_KEYS of a controller StepResult, as plain python values."""
+    return {
+        'solve_time_us': float(res.solve_time_us),
+        'qp_iterations': int(res.iterations),
+        'converged': bool(res.converged),
+        'active_constraints': int(res.active_constraints),
+        'max_violation': float(res.max_violation),
+        'fallback': res.fallback or '',
+    }
 
 
 # --- time -------------------------------------------------------------------

@@ -33,7 +33,10 @@ import numpy as np
 
 from .contract import (BODY_FRAME, ELEVATOR_JOINT, HARDWARE_ID, WORLD_FRAME,
                        ns_from_stamp, stamp_from_ns)
+from .contract import DIAG_ERROR as ERROR, DIAG_OK as OK, DIAG_STALE as STALE, DIAG_WARN as WARN  # noqa: F401
+from .contract import UNOBSERVED_VARIANCE  # noqa: F401
 from .errors import BadInput
+from .pitch import pitch_as_transported, pitch_to_quaternion, quaternion_to_pitch  # noqa: F401
 from .ros_env import ensure_ros_env
 
 ensure_ros_env()
@@ -46,13 +49,9 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-#: Variance (m^2 or rad^2) put on the diagonal for degrees of freedom nobody estimates.
-UNOBSERVED_VARIANCE = 1.0e6
 #: Index of heave/depth and of pitch in the ROS 6x6 (x, y, z, rx, ry, rz) layout.
 IZ, ITHETA = 2, 4
 
-# DiagnosticStatus levels (the message's byte constants, as ints)
-OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
 
 # --- time -------------------------------------------------------------------
@@ -70,62 +69,6 @@ def _set_header(msg, t_ns: int, frame_id: str):
     msg.header.stamp = stamp_msg(t_ns)
     msg.header.frame_id = frame_id
     return msg
-
-
-# --- pitch <-> quaternion ------------------------------------------------------
-def pitch_to_quaternion(theta: float) -> Tuple[float, float, float, float]:
-    """Rotation by theta about body y: (x, y, z, w) = (0, sin(theta/2), 0, cos(theta/2))."""
-    h = 0.5 * float(theta)
-    return 0.0, math.sin(h), 0.0, math.cos(h)
-
-
-def quaternion_to_pitch(x: float, y: float, z: float, w: float) -> float:
-    """Pitch (rad) of a quaternion; scale-invariant, so non-normalised input is fine.
-
-    A pure pitch quaternion (x = z = 0) gives 2 atan2(y, w) in [-pi, pi]
-    (q and -q are the same rotation, so w < 0 is flipped first).  If that
-    double's own quaternion is not bitwise the input, the neighbours within
-    4 ulp are tried and the nearest whose quaternion is bitwise equal is
-    returned, so a quaternion built by :func:`pitch_to_quaternion` decodes to a
-    value that re-encodes to itself.  A general quaternion gives the ZYX
-    (yaw-pitch-roll) Euler pitch atan2(2(wy - xz), sqrt(R00^2 + R10^2)) in
-    [-pi/2, pi/2].
-    """
-    x, y, z, w = float(x), float(y), float(z), float(w)
-    if not all(map(math.isfinite, (x, y, z, w))) or (x == y == z == w == 0.0):
-        raise BadInput(f'orientation quaternion ({x}, {y}, {z}, {w}) is not a rotation')
-    if x != 0.0 or z != 0.0:
-        s = 2.0 * (w * y - x * z)
-        r00 = w * w + x * x - y * y - z * z
-        r10 = 2.0 * (x * y + w * z)
-        return math.atan2(s, math.hypot(r00, r10))
-    if w < 0.0 or (w == 0.0 and y < 0.0):
-        y, w = -y, -w
-    theta = 2.0 * math.atan2(y, w)
-    target = (0.0, y, 0.0, w)
-    if pitch_to_quaternion(theta) == target:
-        return theta
-    lo = hi = theta
-    for _ in range(4):
-        lo = math.nextafter(lo, -math.inf)
-        hi = math.nextafter(hi, math.inf)
-        for c in (lo, hi):
-            if pitch_to_quaternion(c) == target:
-                return c
-    return theta  # a quaternion not built by pitch_to_quaternion
-
-
-def pitch_as_transported(theta):
-    """theta after pitch_to_quaternion -> quaternion_to_pitch (scalar or array).
-
-    Use it in an in-process run wherever a graph run sends pitch as a
-    quaternion, so both runs see the same double.
-    """
-    if np.ndim(theta) == 0:
-        return quaternion_to_pitch(*pitch_to_quaternion(theta))
-    a = np.asarray(theta, dtype=np.float64)
-    return np.array([quaternion_to_pitch(*pitch_to_quaternion(t)) for t in a.ravel()]
-                    ).reshape(a.shape)
 
 
 def _set_orientation(o, theta: float):

@@ -16,6 +16,7 @@ Pure numpy: importable without rclpy.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -32,6 +33,34 @@ U_PAPER = 1.51
 
 STATE_NAMES = ("w", "q", "z", "theta")
 PRESETS = ("paper", "remus")
+
+#: Elevator limits of the paper (section 5.2, E9): |delta| <= 30 deg, |d delta/dt| <= 5 deg/s.
+#: The plant's actuator, the MPC tunings and the metrics all use these.
+DELTA_MAX_RAD = math.radians(30.0)
+DELTA_RATE_MAX_RAD_S = math.radians(5.0)
+
+
+# --- eq. (42)-(44): the nonlinear term, in scalars ------------------------------
+# g has nonzero rows 1-2 only: g_i = G[i][0] x1|x1| + G[i][1] x2|x2| + G[i][2] x1 x2.
+# Every hot loop (observer, MPC linearisation, NMPC rollout) calls these, so the
+# formula lives once and every caller computes the same doubles.
+def g_basis(x1: float, x2: float) -> tuple[float, float, float]:
+    """The basis of g (eq. 42): (x1|x1|, x2|x2|, x1 x2)."""
+    return x1 * abs(x1), x2 * abs(x2), x1 * x2
+
+
+def g_rows(G, x1: float, x2: float) -> tuple[float, float]:
+    """(g1, g2) of eq. (42) for the 2x3 coefficients G (any G[i][j]-indexable)."""
+    b0, b1, b2 = g_basis(x1, x2)
+    return (G[0][0] * b0 + G[0][1] * b1 + G[0][2] * b2,
+            G[1][0] * b0 + G[1][1] * b1 + G[1][2] * b2)
+
+
+def g_jacobian_rows(G, x1: float, x2: float) -> tuple[float, float, float, float]:
+    """(dg1/dx1, dg1/dx2, dg2/dx1, dg2/dx2), eq. (43)-(44): d(x|x|)/dx = 2|x|."""
+    a1, a2 = abs(x1), abs(x2)
+    return (2.0 * G[0][0] * a1 + G[0][2] * x2, 2.0 * G[0][1] * a2 + G[0][2] * x1,
+            2.0 * G[1][0] * a1 + G[1][2] * x2, 2.0 * G[1][1] * a2 + G[1][2] * x1)
 
 
 @dataclass(frozen=True)
@@ -116,7 +145,7 @@ class DiscreteModel:
     def g(self, x: np.ndarray) -> np.ndarray:
         """Nonlinear term g(k, x) of eq. (5)/(42)."""
         x1, x2 = float(x[0]), float(x[1])
-        basis = np.array([x1 * abs(x1), x2 * abs(x2), x1 * x2])
+        basis = np.array(g_basis(x1, x2))
         out = np.zeros(4)
         out[:2] = self.g_coeffs @ basis
         return out
@@ -124,12 +153,8 @@ class DiscreteModel:
     def g_jacobian(self, x: np.ndarray) -> np.ndarray:
         """dg/dx at x, eq. (43)-(44): d(x|x|)/dx = 2|x|."""
         x1, x2 = float(x[0]), float(x[1])
-        G = self.g_coeffs
         J = np.zeros((4, 4))
-        J[0, 0] = 2 * G[0, 0] * abs(x1) + G[0, 2] * x2
-        J[0, 1] = 2 * G[0, 1] * abs(x2) + G[0, 2] * x1
-        J[1, 0] = 2 * G[1, 0] * abs(x1) + G[1, 2] * x2
-        J[1, 1] = 2 * G[1, 1] * abs(x2) + G[1, 2] * x1
+        J[0, 0], J[0, 1], J[1, 0], J[1, 1] = g_jacobian_rows(self.g_coeffs, x1, x2)
         return J
 
     def lipschitz_on_box(self, w_max: float, q_max: float) -> float:

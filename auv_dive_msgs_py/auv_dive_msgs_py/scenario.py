@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
-from .errors import BadInput, as_number
+from .errors import BadInput, as_integer, as_number
 from .model import PRESETS, TS_PAPER
 
 CASES = (1, 2)
@@ -67,17 +67,8 @@ class Scenario:
             object.__setattr__(self, name, _finite(name, getattr(self, name), nonneg=True))
         for name in ("beta_deg", "z_ref", "theta_ref_deg"):
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
-        try:
-            n = int(self.n_waves)
-            s = int(self.seed)
-        except (TypeError, ValueError):
-            raise BadInput(f"n_waves and seed must be integers, got {self.n_waves!r}, {self.seed!r}") from None
-        if n < 1 or n != float(self.n_waves):
-            raise BadInput(f"n_waves must be an integer >= 1, got {self.n_waves!r}")
-        if s < 0:
-            raise BadInput(f"seed must be >= 0, got {self.seed!r}")
-        object.__setattr__(self, "n_waves", n)
-        object.__setattr__(self, "seed", s)
+        object.__setattr__(self, "n_waves", as_integer("n_waves", self.n_waves, lo=1))
+        object.__setattr__(self, "seed", as_integer("seed", self.seed, lo=0))
         if self.plant == "paper" and abs(self.Ts - TS_PAPER) > 1e-12:
             raise BadInput(f"Ts {self.Ts!r}: the paper plant is the printed model at Ts = {TS_PAPER}")
         if self.duration < self.Ts:

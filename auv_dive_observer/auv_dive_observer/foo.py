@@ -13,11 +13,11 @@ import numpy as np
 
 from auv_dive_msgs_py.errors import BadInput
 
-from .nroo import DIVERGENCE_SQ, _ObserverBase
+from .base import DIVERGENCE_SQ, ObserverBase
 from .transform import partition
 
 
-class FOO(_ObserverBase):
+class FOO(ObserverBase):
     """Full-order observer: ``update(y_k, u_prev) -> x^(k)``."""
 
     kind = "foo"

@@ -1,4 +1,4 @@
-"""Observer gains (printed certificate or LMI synthesis), ``make_observer`` and ``gain_report``.
+"""Observer gains (printed certificate or LMI synthesis) and ``gain_report``.
 
 Disturbance channel (erratum E2).  The design model's D has zero rows 3-4, so
 rank(C D) = 0 != rank(D) = 2 and the paper's existence condition (section 3.2) fails
@@ -38,8 +38,6 @@ import numpy as np
 from auv_dive_msgs_py.errors import BadInput
 
 from . import lmi as _lmi
-from .foo import FOO
-from .nroo import NROO
 from .transform import Partition, check_existence, partition
 
 METHODS = ("paper", "lmi")
@@ -127,31 +125,6 @@ def observer_gain(kind: str, model, method: str = "paper", **opts) -> _lmi.GainR
         return paper_certificate(model, opts.get("cert_channel", "printed"))
     allowed = {"channel", "Lg", "condition", "disk_radius"}
     return synthesize(kind, model, **{k: v for k, v in opts.items() if k in allowed})
-
-
-def make_observer(kind: str, model, method: str = "paper", **opts):
-    """Build an observer with the common API (``reset``, ``update(y_k, u_prev)``, ``last_fault``).
-
-    kind: "nroo" | "foo".  method: "paper" | "lmi".  opts: printed_eq38 (NROO),
-    G / L (explicit gain, overrides method), channel, Lg, condition, disk_radius,
-    check_existence (default True).
-    """
-    if kind not in KINDS:
-        raise BadInput(f"unknown observer kind {kind!r} (choose {', '.join(KINDS)})")
-    unknown = set(opts) - {"printed_eq38", "G", "L", "channel", "Lg", "condition", "disk_radius",
-                           "check_existence", "cert_channel"}
-    if unknown:
-        raise BadInput(f"unknown observer option(s) {sorted(unknown)}")
-    if opts.pop("check_existence", True):
-        existence_report(model)
-    explicit = opts.pop("G" if kind == "nroo" else "L", None)
-    printed = bool(opts.pop("printed_eq38", False))
-    gain = explicit if explicit is not None else observer_gain(kind, model, method, **opts).gain
-    if kind == "nroo":
-        return NROO(model, gain, printed_eq38=printed)
-    if printed:
-        raise BadInput("printed_eq38 applies to the NROO only")
-    return FOO(model, gain)
 
 
 def _jsonable(v):

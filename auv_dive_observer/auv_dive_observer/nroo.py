@@ -10,113 +10,15 @@ z1^(0) = 0, so chi(0) = -G y(0) and x^(0) = T^-1 [0; y(0)].
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from auv_dive_msgs_py.errors import BadInput
 
+from .base import DIVERGENCE_SQ, ObserverBase
 from .transform import Partition, partition
 
 
-class GTerm:
-    """Scalar evaluation of the model's g (eq. 42) on the basis x1|x1|, x2|x2|, x1 x2.
-
-    Only rows 1-2 of g are nonzero (DiscreteModel contract); returns (g1, g2).
-    """
-
-    __slots__ = ("c",)
-
-    def __init__(self, g_coeffs: np.ndarray):
-        c = np.asarray(g_coeffs, float)
-        self.c = tuple(float(v) for v in c.ravel())
-
-    def __call__(self, x1: float, x2: float) -> tuple[float, float]:
-        c = self.c
-        b0 = x1 * abs(x1)
-        b1 = x2 * abs(x2)
-        b2 = x1 * x2
-        return (c[0] * b0 + c[1] * b1 + c[2] * b2, c[3] * b0 + c[4] * b1 + c[5] * b2)
-
-
-#: |x^|^2 above this is treated as divergence (states are O(1) in SI units).
-DIVERGENCE_SQ = 1e12
-#: Larger |y| entries are rejected as corrupt (no depth in m or angle in rad comes near).
-Y_ABS_MAX = 1e6
-
-
-class _ObserverBase:
-    """Shared bookkeeping: validation of y/u, fault flag, input hold."""
-
-    kind = "base"
-
-    def __init__(self, model):
-        self.model = model
-        self.n, self.p = model.A.shape[0], model.C.shape[0]
-        self._g = GTerm(model.g_coeffs)
-        self._A = np.array(model.A, float)
-        self._B = np.array(model.B, float).reshape(self.n)
-        self._C = np.array(model.C, float)
-        self.last_fault: str | None = None
-        self.reset()
-
-    def reset(self, x0=None) -> None:
-        """Forget the past; the next update() initialises from y(0).
-
-        x0 (optional, for tests and warm starts): the initial state guess whose
-        unmeasured part replaces z1^(0) = 0 (E15).
-        """
-        self._started = False
-        self._xhat = np.zeros(self.n)
-        self._u_hold = 0.0
-        self.last_fault = None
-        self.n_faults = 0        # samples with a fault since reset()
-        self._x0 = None
-        if x0 is not None:
-            x0 = np.asarray(x0, float).reshape(-1)
-            if x0.shape[0] != self.n or not np.all(np.isfinite(x0)):
-                raise BadInput(f"initial state must be {self.n} finite numbers")
-            self._x0 = x0
-
-    @property
-    def xhat(self) -> np.ndarray:
-        return self._xhat.copy()
-
-    def _predict(self, x: np.ndarray, u: float) -> np.ndarray:
-        """Model prediction A x + g(x) + B u (eq. 5 without w)."""
-        g1, g2 = self._g(x[0], x[1])
-        xn = self._A @ x + self._B * u
-        xn[0] += g1
-        xn[1] += g2
-        return xn
-
-    def _read(self, y_k, u_prev):
-        """(y as float array or None if non-finite, u as float with hold, fault list)."""
-        faults = []
-        y = np.asarray(y_k, dtype=float).reshape(-1)
-        if y.shape[0] != self.p:
-            raise BadInput(f"measurement must have {self.p} entries, got {y.shape[0]}")
-        if not (math.isfinite(y[0]) and all(math.isfinite(v) for v in y[1:])):
-            faults.append("nonfinite_y")
-            y = None
-        elif float(np.max(np.abs(y))) > Y_ABS_MAX:
-            # Finite but far beyond any depth or angle: a corrupt sample whose products
-            # (G y, the quadratic drag) would overflow; reject it like a NaN.
-            faults.append("out_of_range_y")
-            y = None
-        try:
-            u = float(u_prev) if u_prev is not None else self._u_hold
-        except (TypeError, ValueError):
-            u = float("nan")
-        if not math.isfinite(u):
-            # The applied command is unknown: assume the actuator held the last good one.
-            faults.append("nonfinite_u")
-            u = self._u_hold
-        self._u_hold = u
-        return y, u, faults
-
-
-class NROO(_ObserverBase):
+class NROO(ObserverBase):
     """NROO of section 3.3: ``update(y_k, u_prev) -> x^(k)`` (eq. 38-39)."""
 
     kind = "nroo"

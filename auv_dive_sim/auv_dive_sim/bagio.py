@@ -13,15 +13,13 @@ import numpy as np
 
 from auv_dive_msgs_py import contract as C
 from auv_dive_msgs_py.errors import BadInput
-from auv_dive_msgs_py.node_common import controller_diag_values
+from auv_dive_msgs_py.contract import SCENARIO_RECORD, controller_diag_values  # noqa: F401 (SCENARIO_RECORD: callers)
 from auv_dive_msgs_py.ros_env import ensure_ros_env
 from auv_dive_msgs_py.scenario import Scenario
 
 #: The topics an in-process run records (the graph records the same).
 RECORDED = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.STATE_ESTIMATE, C.ELEVATOR_CMD,
             C.WAVE_WRENCH, C.REFERENCE, C.MPC_DIAGNOSTICS)
-#: Metadata record holding the scenario of the run, so `report` knows what ran.
-SCENARIO_RECORD = "auv_dive_scenario"
 
 
 class BagSink:

@@ -123,7 +123,8 @@ def cmd_simulate(args) -> int:
 
 def cmd_launch(args) -> int:
     sc = _scenario(args)
-    from auv_dive_msgs_py.node_common import as_float, check_mode
+    from auv_dive_msgs_py.contract import check_mode
+    from auv_dive_msgs_py.errors import as_float
 
     from .faults import FaultSchedule
     from .launcher import CMD_TIMEOUT_S, check_out_dir

@@ -39,7 +39,7 @@ import time
 from typing import Dict, List, Optional
 
 from auv_dive_msgs_py.errors import BadInput
-from auv_dive_msgs_py.node_common import check_mode
+from auv_dive_msgs_py.contract import check_mode
 from auv_dive_msgs_py.scenario import Scenario
 
 from .ros2_shim import ShimError, run_command
@@ -139,7 +139,7 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     check_mode(mode)
     if not isinstance(sc, Scenario):
         raise BadInput(f'run_graph needs a Scenario, got {type(sc).__name__}')
-    from auv_dive_msgs_py.node_common import as_float
+    from auv_dive_msgs_py.errors import as_float
 
     from .faults import FaultSchedule, KILL_ROLE
     sched = faults if isinstance(faults, FaultSchedule) else FaultSchedule.parse(faults, sc.duration)

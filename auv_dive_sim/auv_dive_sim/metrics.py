@@ -8,8 +8,9 @@ import math
 
 import numpy as np
 
+from auv_dive_msgs_py.model import DELTA_MAX_RAD, DELTA_RATE_MAX_RAD_S
+
 SETTLING_BAND_M = 0.05
-DELTA_MAX_RAD = np.deg2rad(30.0)
 THETA_MAX_RAD = np.deg2rad(90.0)
 # Numerical slack for "at the limit" (the actuator clips exactly to the limit).
 _TOL = 1e-9
@@ -53,7 +54,7 @@ def compute_metrics(log, rate_max_rad_s: float | None = None) -> dict:
     delta = log.delta
     rate = np.abs(np.diff(delta)) / Ts if len(delta) > 1 else np.zeros(0)
     if rate_max_rad_s is None:
-        rate_max_rad_s = np.deg2rad(5.0)
+        rate_max_rad_s = DELTA_RATE_MAX_RAD_S
     # Constraint satisfaction is judged on the commands the controller issued
     # (the actuator would hide a violation by clipping) and on the true pitch.
     cmd = np.asarray(log.delta_cmd, float)

@@ -54,15 +54,15 @@ import numbers
 import numpy as np
 
 from auv_dive_msgs_py.errors import BadInput
-from auv_dive_msgs_py.model import PRESETS, RemusCoefficients, check_positive, get_model
+from auv_dive_msgs_py.model import DELTA_MAX_RAD, DELTA_RATE_MAX_RAD_S, PRESETS, RemusCoefficients, check_positive, get_model
 
 from .waves import SeaState, WaveField
 
 __all__ = ["make_plant", "PaperPlant", "RemusPlant", "DEFAULT_MAX_ANGLE", "DEFAULT_MAX_RATE"]
 
 #: Elevator limits of the paper (s5.2): |delta| <= 30 deg, |d delta/dt| <= 5 deg/s.
-DEFAULT_MAX_ANGLE = math.radians(30.0)
-DEFAULT_MAX_RATE = math.radians(5.0)
+DEFAULT_MAX_ANGLE = DELTA_MAX_RAD
+DEFAULT_MAX_RATE = DELTA_RATE_MAX_RAD_S
 
 
 def _state(name: str, x) -> np.ndarray:

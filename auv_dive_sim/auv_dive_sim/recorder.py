@@ -35,7 +35,7 @@ import sys
 import time
 from dataclasses import replace
 
-from auv_dive_msgs_py import node_common as nc
+from auv_dive_msgs_py import node as nc
 from auv_dive_msgs_py.ros_env import ensure_ros_env
 
 ensure_ros_env()
@@ -48,7 +48,7 @@ from auv_dive_msgs_py import convert as cv  # noqa: E402
 from auv_dive_msgs_py.bag import canonical_cdr  # noqa: E402
 
 NODE_PARAMS = {'bag': 'none', 'stop_on_complete': True, 'complete_grace_s': 10.0, 'min_free_mb': -1.0}
-SCENARIO_RECORD = 'auv_dive_scenario'  # = bagio.SCENARIO_RECORD
+from auv_dive_msgs_py.contract import SCENARIO_RECORD  # noqa: E402
 #: Reader queue depth per topic (50 s of a 100 Hz topic).
 RECORDER_DEPTH = 5000
 
@@ -56,9 +56,7 @@ RECORDER_DEPTH = 5000
 class RecorderNode(Node):
     def __init__(self, argv=None):
         super().__init__('recorder', automatically_declare_parameters_from_overrides=False)
-        p = nc.declare_params(self, NODE_PARAMS)
-        self.sc = nc.scenario_from_params(p)
-        nc.check_mode(p['mode'])
+        self.sc, _mode, p = nc.setup_params(self, NODE_PARAMS)
         bag = '' if p['bag'] is None else str(p['bag'])
         if bag.strip().lower() in ('', 'none'):
             raise nc.BadInput('bag: give the bag directory (-p bag:=DIR)')

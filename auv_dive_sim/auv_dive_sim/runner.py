@@ -95,7 +95,7 @@ def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
         sink.reference(0, ref)
     # Pitch travels as a quaternion between nodes; give the in-process loop the
     # same doubles a graph run sees so the two runs stay bit-identical.
-    from auv_dive_msgs_py.convert import pitch_as_transported
+    from auv_dive_msgs_py.pitch import pitch_as_transported
 
     u_prev = 0.0
     for k in range(K):

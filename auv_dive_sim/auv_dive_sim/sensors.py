@@ -6,25 +6,17 @@ and independent of the wave realisation.
 """
 from __future__ import annotations
 
-import math
-import numbers
 
 import numpy as np
 
-from auv_dive_msgs_py.errors import BadInput
+from auv_dive_msgs_py.errors import as_integer, as_number
 from auv_dive_msgs_py.model import C
 
 __all__ = ["Sensors"]
 
 
 def _sigma(name, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise BadInput(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0:
-        raise BadInput(f"{name} must be finite and >= 0, got {value!r}")
-    return v
+    return as_number(name, value, nonneg=True)
 
 
 class Sensors:
@@ -32,9 +24,7 @@ class Sensors:
 
     def __init__(self, sigma_z: float = 0.0, sigma_theta: float = 0.0, seed: int = 0):
         self.sigma = np.array([_sigma("sigma_z", sigma_z), _sigma("sigma_theta", sigma_theta)])
-        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-            raise BadInput(f"seed must be an integer >= 0, got {seed!r}")
-        self.seed = int(seed)
+        self.seed = as_integer("seed", seed, lo=0, integral_float=False)
         self.reset()
 
     def reset(self) -> None:

@@ -52,7 +52,7 @@ import time
 
 import numpy as np
 
-from auv_dive_msgs_py import node_common as nc
+from auv_dive_msgs_py import node as nc
 from auv_dive_msgs_py.ros_env import ensure_ros_env
 
 ensure_ros_env()
@@ -81,9 +81,7 @@ LOOP_TOPICS = (C.STATE_ESTIMATE, C.ELEVATOR_CMD, C.MPC_DIAGNOSTICS, C.OBSERVER_D
 class SimNode(Node):
     def __init__(self, argv=None):
         super().__init__('sim', automatically_declare_parameters_from_overrides=False)
-        p = nc.declare_params(self, NODE_PARAMS)
-        self.sc = nc.scenario_from_params(p)
-        self.mode = nc.check_mode(p['mode'])
+        self.sc, self.mode, p = nc.setup_params(self, NODE_PARAMS)
         self.ready_timeout_s = nc.as_float('ready_timeout_s', p['ready_timeout_s'], positive=True)
         self.settle_s = max(0.0, nc.as_float('settle_s', p['settle_s']))
         self.cmd_timeout_s = nc.as_float('cmd_timeout_s', p['cmd_timeout_s'], positive=True)

@@ -62,12 +62,11 @@ and the x q term of the strip velocity.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
-from auv_dive_msgs_py.errors import BadInput
+from auv_dive_msgs_py.errors import BadInput, as_integer, as_number
 from auv_dive_msgs_py.model import RemusCoefficients
 
 #: Gravity (m/s^2) used by the spectrum and the dispersion relation.
@@ -80,24 +79,11 @@ __all__ = ["SeaState", "WaveField", "pm_spectrum", "no_waves", "G"]
 
 
 def _finite(name: str, value, *, lo: float | None = None, lo_open: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise BadInput(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise BadInput(f"{name} must be finite, got {value!r}")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        rel = ">" if lo_open else ">="
-        raise BadInput(f"{name} must be {rel} {lo:g}, got {value!r}")
-    return v
+    return as_number(name, value, lo=lo, lo_open=lo_open)
 
 
 def _integer(name: str, value, lo: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise BadInput(f"{name} must be an integer >= {lo}, got {value!r}")
-    if int(value) < lo:
-        raise BadInput(f"{name} must be an integer >= {lo}, got {value!r}")
-    return int(value)
+    return as_integer(name, value, lo=lo, integral_float=False)
 
 
 def pm_spectrum(w, Hs: float) -> np.ndarray:

@@ -1,0 +1,156 @@
+"""The API every controller shares (MPC-NMOL, NMPC): StepResult and ControllerBase.
+
+``ControllerBase`` holds the configuration, u(k-1), the input/rate limits, the
+reference check and the guards of ``step`` (a non-finite estimate holds the
+command); a controller implements ``_step(x, ref, t0)``.  Public state a caller
+may use: ``u_prev``, ``reset(u_prev=...)``, ``check_reference``,
+``hold``, ``set_past``.  Pure numpy.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_dive_msgs_py.errors import BadInput
+
+from .constraints import ConstraintBuilder
+from .tuning import MpcConfig
+
+__all__ = ['ControllerBase', 'StepResult', 'FEAS_TOL']
+
+#: Post-solve feasibility tolerance on M du <= gamma (rad or m).
+FEAS_TOL = 1e-7
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """What one controller step returns (the runner and the node read this)."""
+
+    delta: float                 # command for [t_k, t_k+1), rad
+    iterations: int
+    converged: bool
+    active_constraints: int
+    max_violation: float
+    fallback: str | None
+    solve_time_us: float
+    status: str
+    du: np.ndarray | None = None     # planned increments per prediction step
+
+
+class ControllerBase:
+    """Shared bookkeeping: config, u(k-1), limits, reference checks, result."""
+
+    kind = "base"
+
+    def __init__(self, model, config: MpcConfig):
+        self.config = config
+        self.model = model
+        self.Ts = float(model.Ts)
+        self.Tp = float(config.prediction_step(self.Ts))
+        if self.Tp < self.Ts * (1 - 1e-12):
+            raise BadInput(f"Tp ({self.Tp}) must be >= the control period Ts ({self.Ts})")
+        self.pmodel = model if abs(self.Tp - self.Ts) < 1e-15 else model.resampled(self.Tp)
+        self.ramp = self.Ts / self.Tp
+        self.u_min = -config.delta_max_rad
+        self.u_max = config.delta_max_rad
+        self.du_max = config.rate_max_rad_s * self.Tp      # per prediction step (E9)
+        self.du_max_ctrl = config.rate_max_rad_s * self.Ts  # per control step
+        bounds = [(1, config.theta_min_rad, config.theta_max_rad)]
+        if config.z_min is not None or config.z_max is not None:
+            bounds.append((0, -1e6 if config.z_min is None else config.z_min,
+                           1e6 if config.z_max is None else config.z_max))
+        self.output_bounds = bounds
+        Np = config.Np
+        q = np.tile([config.q_depth, config.q_pitch], Np)
+        q[-2:] *= config.terminal_weight
+        self.qvec = q
+        self.cons = ConstraintBuilder(Np, config.Nu, self.du_max, self.u_min, self.u_max, bounds,
+                                      config.move_block)
+        self.reset()
+
+    def reset(self, u_prev: float = 0.0) -> None:
+        """Forget the past: cold multipliers, no disturbance estimate, u(k-1) = ``u_prev``
+        clipped to the input box (0 by default, E14; a controller restarted in a
+        running loop passes the command the plant holds)."""
+        u = float(u_prev)
+        self.u_prev = min(max(u, self.u_min), self.u_max) if math.isfinite(u) else 0.0
+        self.x_prev = None
+        self.lam_full = np.zeros(self.cons.n_full)
+        self.du_prev = None
+
+    def set_past(self, u_prev: float, x_prev=None) -> None:
+        """Replace u(k-1) and x^(k-1) without touching the warm start (replaying a record)."""
+        self.u_prev = float(u_prev)
+        self.x_prev = None if x_prev is None else np.asarray(x_prev, float)
+
+    def hold(self, reason: str = "hold") -> StepResult:
+        """delta(k) = delta(k-1) inside the input box, no solve (0 if u(k-1) is not finite).
+
+        Forgets the disturbance estimate, which would span the held samples."""
+        up = self.u_prev
+        u = float(min(max(up, self.u_min), self.u_max)) if math.isfinite(up) else 0.0
+        self.u_prev = u
+        self.x_prev = None
+        return StepResult(delta=u, iterations=0, converged=False, active_constraints=0,
+                          max_violation=0.0, fallback=reason, solve_time_us=0.0, status=reason)
+
+    # ---- helpers ---------------------------------------------------------
+    def check_reference(self, ref) -> np.ndarray:
+        """[z_ref, theta_ref] as floats inside this tuning's output bounds, or BadInput."""
+        r = np.asarray(ref, dtype=float).reshape(-1)
+        if r.shape != (2,) or not np.all(np.isfinite(r)):
+            raise BadInput(f"reference must be two finite numbers [z_ref, theta_ref], got {ref!r}")
+        c = self.config
+        if not (c.theta_min_rad <= r[1] <= c.theta_max_rad):
+            raise BadInput(f"theta_ref {r[1]:.6g} rad outside the pitch bounds [{c.theta_min_rad:.6g}, {c.theta_max_rad:.6g}]")
+        if (c.z_min is not None and r[0] < c.z_min) or (c.z_max is not None and r[0] > c.z_max):
+            raise BadInput(f"z_ref {r[0]:.6g} m outside the depth bounds [{c.z_min}, {c.z_max}]")
+        return r
+
+    def _apply(self, du0: float) -> float:
+        """delta(k) = delta(k-1) + du_0 Ts/Tp, guarded to the input and rate limits."""
+        up = self.u_prev
+        d = up + du0 * self.ramp
+        lo = max(self.u_min, up - self.du_max_ctrl)
+        hi = min(self.u_max, up + self.du_max_ctrl)
+        if lo > hi:            # u(k-1) outside the bounds (config change): move toward them
+            lo = hi = min(max(up, self.u_min), self.u_max)
+        if not math.isfinite(d):
+            d = up
+        return min(max(d, lo), hi)
+
+    def step(self, xhat, ref) -> StepResult:
+        """u(k) for the estimate x^(k) and reference [z_ref, theta_ref] (section 4.4).
+
+        Shared guards: the reference is checked against the output bounds, and a
+        non-finite estimate holds the previous command (fallback "nonfinite-state").
+        """
+        t0 = time.perf_counter_ns()
+        ref = self.check_reference(ref)
+        x = np.asarray(xhat, dtype=float).reshape(-1)
+        if x.shape != (4,) or not np.all(np.isfinite(x)):
+            self.x_prev = None
+            return self._hold(t0, "nonfinite-state")
+        return self._step(x, ref, t0)
+
+    def _hold(self, t0: int, reason: str) -> StepResult:
+        d = self._apply(0.0)
+        self.u_prev = d
+        return StepResult(delta=d, iterations=0, converged=False, active_constraints=0,
+                          max_violation=0.0, fallback=reason,
+                          solve_time_us=(time.perf_counter_ns() - t0) / 1e3, status=reason)
+
+    def _disturbance(self, xhat: np.ndarray) -> np.ndarray | None:
+        """Eq. (46): one-step model error at Ts, as a per-Tp increment (E7)."""
+        if self.x_prev is None:
+            return None
+        m = self.model
+        xp = self.x_prev
+        if self.config.linearisation == "printed":
+            pred = (m.A + m.g_jacobian(xp)) @ xp + m.B * self.u_prev
+        else:
+            pred = m.step(xp, self.u_prev)
+        return (xhat - pred) * (self.Tp / self.Ts)

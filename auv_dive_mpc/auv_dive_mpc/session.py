@@ -1,0 +1,172 @@
+"""The MPC node's protocol, without rclpy: one command per estimate, and what happens on
+retransmissions, stale estimates, gaps, controller failures and restarts.
+
+``MpcSession`` is fed the converted inputs of the node (estimates, references,
+the sim's diagnostics) and returns what to publish, in order: :class:`Command`
+(/auv/elevator_cmd) and :class:`~auv_dive_msgs_py.contract.Diagnostic`
+(/auv/mpc/diagnostics, the controller figures of the step plus z_ref, theta_ref
+and the faults).
+
+An estimate whose stamp was already answered (a lockstep retransmission) gets
+the same command again without a new solve: the controller is stateful (u(k-1),
+warm start), so solving twice would change it.
+
+Run-time faults (WARN, message naming what happened; a command is published for
+every estimate):
+
+* non-finite estimate: the command is held (the core's 'nonfinite-state'
+  fallback: delta(k) = delta(k-1), within the limits);
+* stale estimate: an estimate the observer marks as a prediction (the
+  unobserved variance on its covariance diagonal) for ``max_coast_ns`` of
+  sample time or longer in a row: the command is held (``ctrl.hold()``, no
+  solve) until a corrected estimate arrives;
+* a gap in the estimate stamps (dropped measurements, a dead observer): the
+  sim held the last command meanwhile; reported, then controlled as usual;
+* a QP that did not converge or whose result violates the constraints: the
+  core's fallback (clip to the input and rate box), reported with its status;
+* any other exception in the controller step: ERROR status, command held;
+* started (or restarted after a kill) at t > 0: u(k-1) is the command the sim
+  says it holds (its last 'held' value on /auv/sim/diagnostics,
+  ``ctrl.reset(u_prev=...)``), else 0 (E14), and said so.  In a lockstep graph
+  that expects subscribers, a restarted node first lets the sim retransmit
+  (its retry status carries 'held') for up to ``join_wait_s`` wall seconds.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import List, Optional, Union
+
+import numpy as np
+
+from auv_dive_msgs_py.contract import (DIAG_ERROR, DIAG_OK, DIAG_WARN, UNOBSERVED_VARIANCE,
+                                       Diagnostic, controller_diag_values, seconds_from_ns)
+from auv_dive_msgs_py.errors import BadInput
+
+__all__ = ['MpcSession', 'Command', 'Diagnostic', 'is_uncorrected']
+
+ANSWERED_KEEP = 16
+
+
+@dataclass(frozen=True)
+class Command:
+    """delta(t_ns), rad: the elevator command answering the estimate stamped t_ns."""
+    t_ns: int
+    delta: float
+
+
+Output = Union[Command, Diagnostic]
+
+
+def is_uncorrected(z_variance: float) -> bool:
+    """True if an estimate's [z, z] covariance entry marks it as a prediction (observer coast)."""
+    return z_variance >= 0.5 * UNOBSERVED_VARIANCE
+
+
+class MpcSession:
+    """Protocol of the MPC node around a controller (``make_controller``)."""
+
+    def __init__(self, ctrl, ref, Ts_ns: int, *, max_coast_ns: int = 250_000_000,
+                 join_wait: bool = False, t_start: float = 0.0, join_wait_s: float = 2.0):
+        self.ctrl = ctrl
+        self.ref = np.asarray(ref, float)
+        self.Ts_ns = int(Ts_ns)
+        self.max_coast_ns = int(max_coast_ns)
+        # lockstep graph with expected subscribers: a restarted node waits for the sim's 'held'
+        self.join_wait = bool(join_wait)
+        self.join_until = float(t_start) + float(join_wait_s)
+        self.answered = {}        # t_ns -> delta of the last few samples
+        self.count = 0
+        self.last_t = None        # stamp of the last estimate answered
+        self.coast_since = None   # stamp of the first of a run of uncorrected estimates
+        self.sim_held = None      # the command the sim last said it holds (rad)
+
+    # --- inputs ---------------------------------------------------------------
+    def on_sim_status(self, values: dict) -> None:
+        held = values.get('held')
+        if isinstance(held, (int, float)) and math.isfinite(held):
+            self.sim_held = float(held)
+
+    def set_reference(self, r) -> Optional[str]:
+        """Take a new setpoint [z_ref, theta_ref]; returns why it was ignored, or None."""
+        r = np.asarray(r, float)
+        if not np.all(np.isfinite(r)):
+            return f'ignored non-finite reference {r.tolist()}'
+        try:
+            self.ref = self.ctrl.check_reference(r)   # the bounds of this controller's tuning
+        except BadInput as e:
+            return f'ignored reference: {e}'
+        return None
+
+    def on_estimate(self, t_ns: int, xhat, uncorrected: bool, now: float = 0.0) -> List[Output]:
+        """Answer x^(t_ns) with u(t_ns) (``now``: wall seconds, for the join wait only)."""
+        if t_ns in self.answered:
+            return [Command(t_ns, self.answered[t_ns])]
+        if (self.last_t is None and t_ns > 0 and self.sim_held is None and self.join_wait
+                and now < self.join_until):
+            # Joined a running lockstep graph without knowing the command the plant
+            # holds: let the sim retransmit (its retry status carries 'held') first.
+            return []
+        notes, faults = [], []
+        self._note_start_or_gap(t_ns, faults, notes)
+        if uncorrected:
+            self.coast_since = t_ns if self.coast_since is None else self.coast_since
+        else:
+            self.coast_since = None
+        level = DIAG_OK
+        if uncorrected and t_ns - self.coast_since >= self.max_coast_ns:
+            res = self.ctrl.hold()
+            faults.append('stale_estimate')
+            notes.append(f'estimate not corrected by a measurement for '
+                         f'{seconds_from_ns(t_ns - self.coast_since):.3f} s (> max_coast_s): holding {res.delta:.6g} rad')
+        else:
+            res, level = self._solve(np.asarray(xhat, float), faults, notes)
+        u = float(res.delta)
+        values, status = controller_diag_values(res), str(res.status)
+        self.answered[t_ns] = u
+        if len(self.answered) > ANSWERED_KEEP:
+            del self.answered[min(self.answered)]
+        self.last_t = t_ns
+        self.count += 1
+        values['z_ref'] = float(self.ref[0])
+        values['theta_ref'] = float(self.ref[1])
+        if faults:
+            values['fault'] = ','.join(faults)
+            level = max(level, DIAG_WARN)
+            status = '; '.join(notes) if notes else status
+        return [Command(t_ns, u), Diagnostic(t_ns, level, status, values)]
+
+    # --- steps ----------------------------------------------------------------
+    def _note_start_or_gap(self, t_ns: int, faults: list, notes: list) -> None:
+        if self.last_t is None and t_ns > 0:
+            faults.append('restart')
+            if self.sim_held is not None:
+                self.ctrl.reset(u_prev=self.sim_held)
+                notes.append(f'started at t = {seconds_from_ns(t_ns):.3f} s: u(k-1) = {self.ctrl.u_prev:.6g} rad, '
+                             "the command the sim holds")
+            else:
+                notes.append(f'started at t = {seconds_from_ns(t_ns):.3f} s: u(k-1) unknown, taken as 0 (E14)')
+        elif self.last_t is not None and t_ns - self.last_t > self.Ts_ns:
+            n = (t_ns - self.last_t) // self.Ts_ns - 1
+            faults.append(f'estimate_gap_{n}')
+            notes.append(f'{n} sample(s) without an estimate before this one (the sim held the command)')
+
+    def _solve(self, xhat: np.ndarray, faults: list, notes: list):
+        """(StepResult, level) of one controller step; a failing step holds the command."""
+        try:
+            res = self.ctrl.step(xhat, self.ref)
+            u = float(res.delta)
+            if res.fallback == 'nonfinite-state':
+                faults.append('nonfinite_estimate')
+                notes.append(f'non-finite estimate {xhat.tolist()}: holding {u:.6g} rad')
+            elif res.fallback:
+                faults.append(res.fallback)
+                notes.append(f'QP {res.status}: fallback {res.fallback}, command {u:.6g} rad')
+            if not math.isfinite(u):   # never sent: hold instead
+                raise ValueError(f'controller returned {u!r}')
+            return res, DIAG_OK
+        except Exception as e:  # noqa: BLE001 - a node must keep answering
+            res = self.ctrl.hold()
+            faults.append('controller_error')
+            notes.append(f'controller step failed ({type(e).__name__}: {e}): holding {res.delta:.6g} rad')
+            return res, DIAG_ERROR

@@ -1,0 +1,148 @@
+"""The run loop every node of the graph shares: SIGINT/SIGTERM as a flag, the entry
+point wrapper (BadInput -> exit 2), the wait for matched subscribers and the
+answering loop of the observer and MPC nodes.  rclpy is imported inside the
+functions that need it.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from typing import Any, Callable, Dict, Optional
+
+from ..contract import ns_from_stamp
+from ..errors import BadInput, as_integer
+from ..ros_env import ensure_ros_env
+from .params import check_ros_args, setup_params
+
+
+class Shutdown(Exception):
+    """Raised inside the spin loop when SIGINT/SIGTERM arrived."""
+
+
+class StopFlag:
+    """SIGINT/SIGTERM set a flag instead of raising KeyboardInterrupt anywhere,
+    so a node can finish what it is doing (close a bag, flush) and exit 0."""
+
+    def __init__(self):
+        self.signum: Optional[int] = None
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, self._handler)
+
+    def _handler(self, signum, frame):
+        self.signum = signum
+
+    def __bool__(self):
+        return self.signum is not None
+
+
+def node_main(prog: str, build: Callable, args=None) -> int:
+    """Run a node: ``build(rclpy_args, stop) -> node`` with ``node.run(stop) -> int``.
+
+    Exit 2 with one line ``prog: reason`` on stderr for BadInput (bad
+    parameter values included); 0 after a clean stop by SIGINT/SIGTERM.
+    rclpy's own signal handlers are not installed: the node decides when to
+    stop (the recorder must close its bag first).
+    """
+    ensure_ros_env()
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    argv = sys.argv if args is None else args
+    stop = StopFlag()
+    node = None
+    try:
+        check_ros_args(argv)
+        try:
+            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        except Exception as e:  # malformed --ros-args
+            raise BadInput(f'bad ROS arguments: {str(e).splitlines()[0] if str(e) else e}') from None
+        node = build(argv, stop)
+        return int(node.run(stop) or 0)
+    except BadInput as e:
+        print(f'{prog}: {e}', file=sys.stderr, flush=True)
+        return 2
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except Exception:  # pragma: no cover - best effort at exit
+                pass
+            try:
+                node.destroy_node()
+            except Exception:  # pragma: no cover
+                pass
+        try:
+            rclpy.try_shutdown()
+        except Exception:  # pragma: no cover
+            pass
+
+
+def env_flag(name: str) -> bool:
+    return os.environ.get(name, '') not in ('', '0', 'false', 'False')
+
+
+def wait_matched(pubs, n: int, timeout_s: float, stop) -> list:
+    """Wait (wall, at most timeout_s) until each publisher in ``pubs`` has ``n`` matched
+    subscriptions (the first of them) or 1 (the others, e.g. diagnostics).
+
+    A node restarted in a running lockstep graph calls this before it answers
+    anything: its new writers are matched by each reader independently, and an
+    answer sent before the recorder matched would be missing from the bag.
+    Returns what was still missing at the timeout (empty = all matched).
+    """
+    t_end = time.monotonic() + timeout_s
+    while True:
+        need = [(p.topic_name, p.get_subscription_count(), n if i == 0 else 1)
+                for i, p in enumerate(pubs)]
+        need = [x for x in need if x[1] < x[2]]
+        if not need or stop or time.monotonic() > t_end:
+            return need
+        time.sleep(0.02)
+
+
+class AnsweringNode:
+    """Run loop shared by the observer and MPC nodes (mixin for an rclpy Node).
+
+    The node answers each input sample with an output stamped like it.  In a
+    lockstep graph it first waits until its outputs are matched (so a restarted
+    node loses nothing from the bag), then answers only the newest of the samples
+    queued while it was starting: the sim gave up on the older ones.
+    Needs ``self.pub``, ``self.diag``, ``self.expect_subscribers``, ``self.mode``
+    and ``self._answer(msg)``; the input callback must append to
+    ``self._drain_queue`` while it is a list.
+    """
+
+    _drain_queue = None
+
+    def _setup(self, node_params: Dict[str, Any]) -> Dict[str, Any]:
+        """The parameters of an answering node (``setup_params`` + ``expect_subscribers``)."""
+        self.sc, self.mode, p = setup_params(self, node_params)
+        # > 0: before answering, wait until the output topic has this many matched
+        # subscribers (the launcher sets it, so a restarted node loses nothing)
+        self.expect_subscribers = as_integer('expect_subscribers', p['expect_subscribers'], lo=0)
+        return p
+
+    def run(self, stop) -> int:
+        from rclpy.executors import SingleThreadedExecutor
+        self.ex = ex = SingleThreadedExecutor()
+        ex.add_node(self)
+        if self.expect_subscribers > 0 and self.mode == 'lockstep':
+            missing = wait_matched([self.pub, self.diag], self.expect_subscribers, 30.0, stop)
+            if missing:
+                print(f'{self.get_name()}: answering although not matched yet: ' + ', '.join(
+                    f'{t} {have}/{want} subscribers' for t, have, want in missing), file=sys.stderr, flush=True)
+            self._drain_queue, t_end = [], time.monotonic() + 0.2
+            while not stop and time.monotonic() < t_end:
+                ex.spin_once(timeout_sec=0.02)
+            queued, self._drain_queue = self._drain_queue, None
+            if queued:
+                self._answer(max(queued, key=lambda m: ns_from_stamp(m.header.stamp)))
+        while not stop:
+            ex.spin_once(timeout_sec=0.1)
+        return 0
+
+    def close(self):
+        if getattr(self, 'ex', None) is not None:
+            self.ex.shutdown(timeout_sec=0)
