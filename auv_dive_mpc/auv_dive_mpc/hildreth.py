@@ -74,6 +74,98 @@ def _polish(H, K, eta, P, M, gamma, support, feas_tol):
     return lam
 
 
+class _Polisher:
+    """The optional active-set polish: eq. (62)-(63) tried once on each support of
+    lambda that stayed the same for two sweeps (see the module docstring)."""
+
+    def __init__(self, H, K, eta, P, M, gamma, feas_tol):
+        self.args = (H, K, eta, P, M, gamma)
+        self.feas_tol = feas_tol
+        self.last = None
+        self.tried = set()
+
+    def __call__(self, support: tuple):
+        """The exact multipliers if polishing on ``support`` satisfies KKT, else None."""
+        if support and support == self.last and support not in self.tried:
+            self.tried.add(support)
+            lam = _polish(*self.args, support, self.feas_tol)
+            if lam is not None:
+                return lam
+        self.last = support
+        return None
+
+
+def _sweeps_small(H, K, diag, lam: list, max_iter: int, tol2: float, polisher):
+    """Gauss-Seidel sweeps of eq. (67)-(68) in plain Python floats (small duals: numpy's
+    call overhead dominates).  Returns (lambda, sweeps, converged)."""
+    Hl = H.tolist()
+    Kl = K.tolist()
+    rng = range(len(lam))
+    it = 0
+    for it in range(1, max_iter + 1):
+        dsq = 0.0
+        nsq = 0.0
+        for i in rng:
+            hii = diag[i]
+            if hii <= ZERO_ROW:            # empty row: never divide by zero (E11)
+                continue
+            hi = Hl[i]
+            s = Kl[i]
+            for j in rng:
+                s += hi[j] * lam[j]
+            old = lam[i]
+            new = old - s / hii            # eq. (68): uses lambda_j(k+1) for j < i
+            if new < 0.0:
+                new = 0.0                  # eq. (67)
+            d = new - old
+            dsq += d * d
+            nsq += new * new
+            lam[i] = new
+        if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
+            return np.array(lam), it, True
+        if not math.isfinite(nsq):
+            break
+        if polisher is not None:
+            polished = polisher(tuple(i for i in rng if lam[i] > 0.0))
+            if polished is not None:
+                return polished, it, True
+    return np.array(lam), it, False
+
+
+def _sweeps_large(H, K, diag, lam: list, max_iter: int, tol2: float, polisher):
+    """The same sweeps in numpy with a running dual gradient w = H lambda + K (large duals)."""
+    lam_a = np.array(lam)
+    w = H @ lam_a + K
+    m = len(lam)
+    it = 0
+    for it in range(1, max_iter + 1):
+        dsq = 0.0
+        nsq = 0.0
+        for i in range(m):
+            hii = diag[i]
+            if hii <= ZERO_ROW:
+                continue
+            old = lam_a[i]
+            new = old - w[i] / hii
+            if new < 0.0:
+                new = 0.0
+            d = new - old
+            if d != 0.0:
+                w += d * H[:, i]
+                lam_a[i] = new
+            dsq += d * d
+            nsq += new * new
+        if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
+            return lam_a, it, True
+        if not math.isfinite(nsq):
+            break
+        if polisher is not None:
+            polished = polisher(tuple(np.flatnonzero(lam_a > 0.0).tolist()))
+            if polished is not None:
+                return polished, it, True
+    return lam_a, it, False
+
+
 def hildreth(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
              lam0: np.ndarray | None = None, max_iter: int = 500, tol: float = 1e-10,
              feas_tol: float = 1e-12, Einv: np.ndarray | None = None,
@@ -100,89 +192,9 @@ def hildreth(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
     else:
         lam = [x if x > 0.0 and math.isfinite(x) else 0.0 for x in np.asarray(lam0, float).tolist()]
     diag = np.diag(H).tolist()
-    tol2 = tol * tol
-    converged = False
-    it = 0
-    if m <= 24:
-        # Small dual: plain Python floats beat numpy call overhead.
-        Hl = H.tolist()
-        Kl = K.tolist()
-        rng = range(m)
-        last_support = None
-        tried = set()
-        polished = None
-        for it in range(1, max_iter + 1):
-            dsq = 0.0
-            nsq = 0.0
-            for i in rng:
-                hii = diag[i]
-                if hii <= ZERO_ROW:            # empty row: never divide by zero (E11)
-                    continue
-                hi = Hl[i]
-                s = Kl[i]
-                for j in rng:
-                    s += hi[j] * lam[j]
-                old = lam[i]
-                new = old - s / hii            # eq. (68): uses lambda_j(k+1) for j < i
-                if new < 0.0:
-                    new = 0.0                  # eq. (67)
-                d = new - old
-                dsq += d * d
-                nsq += new * new
-                lam[i] = new
-            if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
-                converged = True
-                break
-            if not math.isfinite(nsq):
-                break
-            if polish:
-                support = tuple(i for i in rng if lam[i] > 0.0)
-                if support and support == last_support and support not in tried:
-                    tried.add(support)
-                    polished = _polish(H, K, eta, P, M, gamma, support, polish_feas_tol)
-                    if polished is not None:
-                        converged = True
-                        break
-                last_support = support
-        lam_a = polished if polished is not None else np.array(lam)
-    else:
-        last_support = None
-        tried = set()
-        polished = None
-        lam_a = np.array(lam)
-        w = H @ lam_a + K                      # running dual gradient
-        for it in range(1, max_iter + 1):
-            dsq = 0.0
-            nsq = 0.0
-            for i in range(m):
-                hii = diag[i]
-                if hii <= ZERO_ROW:
-                    continue
-                old = lam_a[i]
-                new = old - w[i] / hii
-                if new < 0.0:
-                    new = 0.0
-                d = new - old
-                if d != 0.0:
-                    w += d * H[:, i]
-                    lam_a[i] = new
-                dsq += d * d
-                nsq += new * new
-            if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
-                converged = True
-                break
-            if not math.isfinite(nsq):
-                break
-            if polish:
-                support = tuple(np.flatnonzero(lam_a > 0.0).tolist())
-                if support and support == last_support and support not in tried:
-                    tried.add(support)
-                    polished = _polish(H, K, eta, P, M, gamma, support, polish_feas_tol)
-                    if polished is not None:
-                        lam_a = polished
-                        converged = True
-                        break
-                last_support = support
+    polisher = _Polisher(H, K, eta, P, M, gamma, polish_feas_tol) if polish else None
+    sweeps = _sweeps_small if m <= 24 else _sweeps_large
+    lam_a, it, converged = sweeps(H, K, diag, lam, max_iter, tol * tol, polisher)
     if not np.all(np.isfinite(lam_a)):
         lam_a = np.zeros(m)
         converged = False
