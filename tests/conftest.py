@@ -1,6 +1,15 @@
-"""Shared test helpers: run the CLI as a user would, isolate DDS traffic."""
+"""Shared test helpers: run the CLI as a user would, isolate DDS traffic; the markers.
+
+Markers (registered in pyproject.toml):
+
+* ``slow``: takes more than ~3 s (node graphs, recorded runs, the benchmark);
+  ``pytest -m "not slow"`` runs the rest in under a minute.
+* ``needs_workspace``: starts ROS 2 node processes from the colcon workspace
+  (``ros2_ws/install``); skipped with a reason when it is not built (``make build``).
+"""
 from __future__ import annotations
 
+import functools
 import os
 import random
 import subprocess
@@ -43,6 +52,33 @@ def assert_bad_input(p, *needles):
     assert "Traceback" not in p.stderr
     for n in needles:
         assert n in lines[0], (n, lines[0])
+
+
+@functools.lru_cache(maxsize=None)
+def workspace_built() -> bool:
+    """True if the four node executables resolve in the colcon workspace."""
+    from auv_dive_sim.ros2_shim import ShimError, resolve_executable, workspace_env
+
+    try:
+        env = workspace_env(isolated_env())
+        for pkg, exe in (("auv_dive_sim", "sim_node"), ("auv_dive_sim", "recorder"),
+                         ("auv_dive_observer", "observer_node"), ("auv_dive_mpc", "mpc_node")):
+            resolve_executable(pkg, exe, env)
+    except ShimError:
+        return False
+    return True
+
+
+def pytest_collection_modifyitems(config, items):
+    skip = None
+    for item in items:
+        if item.get_closest_marker("needs_workspace") is None:
+            continue
+        if skip is None:
+            skip = False if workspace_built() else pytest.mark.skip(
+                reason="colcon workspace not built (make build)")
+        if skip:
+            item.add_marker(skip)
 
 
 @pytest.fixture(scope="session")

@@ -134,6 +134,8 @@ NODE_CASES = [
 ]
 
 
+@pytest.mark.needs_workspace
+@pytest.mark.slow
 @pytest.mark.parametrize("pkg,exe,ros_args,needles", [c[1:] for c in NODE_CASES], ids=[c[0] for c in NODE_CASES])
 def test_node_bad_input(pkg, exe, ros_args, needles, tmp_path):
     args = [a.replace("{tmp}", str(tmp_path)) for a in ros_args]

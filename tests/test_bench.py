@@ -16,6 +16,8 @@ import pytest
 
 from conftest import isolated_env
 
+pytestmark = pytest.mark.slow
+
 
 def _positive(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0

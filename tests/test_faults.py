@@ -87,6 +87,8 @@ def fault_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.needs_workspace
+@pytest.mark.slow
 def test_fault_run_commands_safe_and_depth_as_fault_free(fault_run):
     from auv_dive_msgs_py import bag as B
     from auv_dive_msgs_py import contract as C
@@ -132,6 +134,8 @@ def test_fault_run_commands_safe_and_depth_as_fault_free(fault_run):
                      f"{abs(z_final - z_free):.3f} m > 0.3 m (default MPC tuning amplifies the faults)")
 
 
+@pytest.mark.needs_workspace
+@pytest.mark.slow
 def test_fault_run_diagnostics(fault_run):
     from auv_dive_msgs_py import contract as C
 
@@ -160,6 +164,8 @@ def test_fault_run_diagnostics(fault_run):
     assert not any("restart" in f for _, f, _ in mf)
 
 
+@pytest.mark.needs_workspace
+@pytest.mark.slow
 def test_kill_controller_restarts_and_takes_over_the_held_command(tmp_path):
     from auv_dive_msgs_py import bag as B
     from auv_dive_msgs_py import contract as C

@@ -103,19 +103,10 @@ def test_inprocess_run_reproduces_golden_bag(name):
                           + "\n" + REGENERATE)
 
 
-def _workspace_built():
-    from auv_dive_sim.ros2_shim import ShimError, resolve_executable, workspace_env
-
-    try:
-        env = workspace_env()
-        for pkg, exe in (("auv_dive_observer", "observer_node"), ("auv_dive_mpc", "mpc_node")):
-            resolve_executable(pkg, exe, env)
-    except ShimError:
-        return False
-    return True
 
 
-@pytest.mark.skipif(not _workspace_built(), reason="colcon workspace not built (make build)")
+@pytest.mark.slow
+@pytest.mark.needs_workspace
 def test_fresh_nodes_reproduce_golden_bag(tmp_path):
     """`replay --rerun both`: the fresh observer and MPC processes, fed the golden y(k), give its x^ and u."""
     from auv_dive_msgs_py import contract as C

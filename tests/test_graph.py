@@ -22,20 +22,9 @@ ROS2 = os.path.join(VENV_BIN, "ros2")
 DDS_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
 
 
-def _workspace_built():
-    from auv_dive_sim.ros2_shim import ShimError, resolve_executable, workspace_env
-
-    try:
-        env = workspace_env(ENV)
-        for pkg, exe in (("auv_dive_sim", "sim_node"), ("auv_dive_sim", "recorder"),
-                         ("auv_dive_observer", "observer_node"), ("auv_dive_mpc", "mpc_node")):
-            resolve_executable(pkg, exe, env)
-    except ShimError:
-        return False
-    return True
 
 
-pytestmark = pytest.mark.skipif(not _workspace_built(), reason="colcon workspace not built (make build)")
+pytestmark = pytest.mark.needs_workspace
 
 
 class Procs:
@@ -166,6 +155,7 @@ def _bag_rows(bag, Ts_ns):
     return rows
 
 
+@pytest.mark.slow
 def test_lockstep_graph_equals_inprocess(tmp_path):
     from auv_dive_msgs_py.scenario import Scenario
     from auv_dive_sim.launcher import run_graph
@@ -216,6 +206,7 @@ def test_lockstep_graph_equals_inprocess(tmp_path):
 
 
 # --- each node alone -------------------------------------------------------------------
+@pytest.mark.slow
 def test_observer_node_alone_answers(ros, procs):
     from auv_dive_msgs_py import convert as cv
 
@@ -254,6 +245,7 @@ def test_observer_node_alone_answers(ros, procs):
     assert procs.stop(p) == 0
 
 
+@pytest.mark.slow
 def test_mpc_node_alone_answers(ros, procs):
     from auv_dive_msgs_py import convert as cv
 
@@ -278,6 +270,7 @@ def test_mpc_node_alone_answers(ros, procs):
     assert procs.stop(p) == 0
 
 
+@pytest.mark.slow
 def test_sim_alone_publishes_and_recorder_sigint_leaves_complete_bag(ros, procs, tmp_path):
     from auv_dive_msgs_py import bag as B
 
@@ -302,6 +295,7 @@ def test_sim_alone_publishes_and_recorder_sigint_leaves_complete_bag(ros, procs,
 
 
 # --- real time -------------------------------------------------------------------------
+@pytest.mark.slow
 def test_realtime_graph_runs_at_Ts(ros, tmp_path):
     from auv_dive_msgs_py.scenario import Scenario
     from auv_dive_sim.launcher import run_graph
@@ -355,6 +349,7 @@ def test_bad_parameter_exits_2(pkg, exe, param, needle, tmp_path):
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow
 def test_lockstep_timeout_holds_and_goes_on():
     """No MPC: every step times out, the last command is held, the sim still completes (exit 0)."""
     p = subprocess.run([ROS2, "run", "auv_dive_sim", "sim_node", "--ros-args", "-p", "duration:=0.05",

@@ -3,6 +3,7 @@ state as estimate; NMPC on the same problem (SPEC E8)."""
 import math
 
 import numpy as np
+import pytest
 
 from auv_dive_msgs_py.model import get_model
 from auv_dive_mpc import make_controller
@@ -43,6 +44,7 @@ def test_default_settles_case1_paper_plant():
     assert np.max(np.abs(X[:, 3])) < math.pi / 2
 
 
+@pytest.mark.slow
 def test_nmpc_reaches_the_same_target():
     X, U, _ = _run("nmpc", 25.0)
     assert abs(X[-1, 2] - 5.0) < 0.1

@@ -161,6 +161,7 @@ def test_e12_dependent_constraints_stop_at_cap():
     assert res.max_violation > 0.1 and np.all(np.isfinite(res.u))
 
 
+@pytest.mark.slow
 def test_infeasible_output_bounds_fallback_never_nan():
     m = get_model("paper")
     for tuning in ("paper", "default"):

@@ -223,6 +223,7 @@ def _rmse(obs, model, xs, us, noise=None):
     return np.sqrt(np.mean(e[:, :2] ** 2, axis=0)), np.max(np.abs(e[:, :2]), axis=0)
 
 
+@pytest.mark.slow
 def test_wave_rmse_nroo_vs_foo(paper, wave_runs):
     """5 seeds x 30 s, sea state 3, noise-free and with 1 cm / 0.1 deg sensor noise.
 

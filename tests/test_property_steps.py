@@ -87,6 +87,7 @@ def _run(obs, ctrl, ys, gate=None):
         yield y, xhat
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(ys=stream)
 def test_controller_command_finite_and_within_limits(model, gains, ys):
@@ -99,6 +100,7 @@ def test_controller_command_finite_and_within_limits(model, gains, ys):
 @given(ys=st.lists(st.tuples(st.one_of(hostile.filter(lambda v: not math.isfinite(v) or abs(v) <= 1e300), plausible),
                              st.one_of(hostile.filter(lambda v: not math.isfinite(v) or abs(v) <= 1e300), plausible)),
                    min_size=1, max_size=40))
+@pytest.mark.slow
 def test_observer_core_estimate_finite_up_to_1e300(model, gains, ys):
     obs, ctrl = _fresh(model, gains)
     for y, xhat in _run(obs, ctrl, ys):

@@ -17,6 +17,8 @@ import pytest
 
 from conftest import VENV_BIN, isolated_env, run_cli
 
+pytestmark = [pytest.mark.slow, pytest.mark.needs_workspace]
+
 ROS2 = os.path.join(VENV_BIN, "ros2")
 
 

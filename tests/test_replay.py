@@ -18,24 +18,16 @@ import pytest
 
 from conftest import REPO, VENV_BIN, assert_bad_input, isolated_env, run_cli
 
+pytestmark = pytest.mark.slow
+
 GOLDEN_DIR = os.path.join(REPO, "tests", "data", "golden")
 TOL = 1e-9
 STEPS = 150  # 1.5 s at Ts = 0.01 s
 
 
-def _workspace_built():
-    from auv_dive_sim.ros2_shim import ShimError, resolve_executable, workspace_env
-
-    try:
-        env = workspace_env()
-        for pkg, exe in (("auv_dive_observer", "observer_node"), ("auv_dive_mpc", "mpc_node")):
-            resolve_executable(pkg, exe, env)
-    except ShimError:
-        return False
-    return True
 
 
-needs_nodes = pytest.mark.skipif(not _workspace_built(), reason="colcon workspace not built (make build)")
+needs_nodes = pytest.mark.needs_workspace
 
 
 def by_stamp(bag, topics):

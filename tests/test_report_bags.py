@@ -57,6 +57,7 @@ def _cut(tmp_path, fraction):
     return bag
 
 
+@pytest.mark.slow
 def test_report_on_a_bag_cut_short(tmp_path):
     bag = _cut(tmp_path, 0.6)
     out = tmp_path / "rep"
@@ -97,6 +98,7 @@ def test_report_without_scenario_record_uses_defaults_and_says_so(tmp_path):
     assert m["truncated"] is False and m["duration_s"] == pytest.approx(_golden_duration())
 
 
+@pytest.mark.slow
 def test_report_ignores_unknown_scenario_options_and_says_so(tmp_path):
     from auv_dive_msgs_py.bag import bag_summary
 

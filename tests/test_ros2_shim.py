@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from conftest import VENV_BIN, assert_bad_input, isolated_env
+from conftest import VENV_BIN, assert_bad_input, isolated_env, workspace_built
 
 ENV = isolated_env(AUV_DIVE_ROS2_SHIM="1")
 ROS2 = os.path.join(VENV_BIN, "ros2")
@@ -18,23 +18,15 @@ def ros2(*args, timeout=60):
     return subprocess.run([ROS2, *map(str, args)], env=ENV, capture_output=True, text=True, timeout=timeout)
 
 
-def _built():
-    from auv_dive_sim.ros2_shim import ShimError, resolve_executable
-
-    try:
-        resolve_executable("auv_dive_sim", "sim_node")
-        return True
-    except ShimError:
-        return False
 
 
-needs_ws = pytest.mark.skipif(not _built(), reason="colcon workspace not built (make build)")
+needs_ws = pytest.mark.needs_workspace
 
 
 def test_unknown_package_and_executable():
     p = ros2("run", "nosuchpkg", "x")
     assert_bad_input(p, "Package 'nosuchpkg' not found")
-    if _built():
+    if workspace_built():
         assert_bad_input(ros2("run", "auv_dive_sim", "nosuch_exe"), "No executable found")
 
 
@@ -78,6 +70,7 @@ def test_msg_to_yaml_shape():
     assert "frame_id: ''" in d
 
 
+@pytest.mark.slow
 @needs_ws
 def test_topic_list_and_echo_while_sim_runs():
     sim = subprocess.Popen([ROS2, "run", "auv_dive_sim", "sim_node", "--ros-args", "-p", "mode:=realtime",

@@ -20,6 +20,7 @@ def sim_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_simulate_writes_bag_metrics_and_figures(sim_dir):
     assert sorted(os.listdir(sim_dir / "bag")) == ["bag_0.mcap", "metadata.yaml"]
     m = json.loads((sim_dir / "metrics.json").read_text())
@@ -42,6 +43,7 @@ def test_simulate_writes_bag_metrics_and_figures(sim_dir):
         assert s["topics"][topic]["count"] == 300, topic
 
 
+@pytest.mark.slow
 def test_report_reproduces_the_metrics_from_the_bag(sim_dir, tmp_path):
     run_cli("report", sim_dir / "bag", "--out", tmp_path / "rep", "--no-figures", check=True)
     a = json.loads((sim_dir / "metrics.json").read_text())
@@ -52,6 +54,7 @@ def test_report_reproduces_the_metrics_from_the_bag(sim_dir, tmp_path):
         assert a["estimation_rmse"][k] == pytest.approx(b["estimation_rmse"][k], abs=1e-12)
 
 
+@pytest.mark.slow
 def test_simulate_refuses_a_non_empty_output(sim_dir):
     assert_bad_input(run_cli("simulate", "--duration", "1", "--out", sim_dir), "not empty")
 

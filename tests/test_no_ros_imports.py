@@ -1,0 +1,56 @@
+"""The numerical cores and the in-process loop never load rclpy or a ROS message package.
+
+Each check runs in a fresh interpreter with ``sys.modules['rclpy'] = None`` (so any
+``import rclpy`` fails) and then asserts that no ROS message package was imported.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+ROS_MSG_PACKAGES = ("geometry_msgs", "nav_msgs", "sensor_msgs", "std_msgs", "rosgraph_msgs",
+                    "diagnostic_msgs", "builtin_interfaces", "rcl_interfaces")
+
+CHECK = """
+import sys
+sys.modules['rclpy'] = None
+{body}
+ros = sorted(m for m in sys.modules if m.split('.')[0] in {pkgs!r} or m.startswith('rclpy.'))
+assert not ros, 'ROS packages imported: ' + ', '.join(ros)
+print('clean')
+"""
+
+CASES = {
+    "contract": "import auv_dive_msgs_py, auv_dive_msgs_py.contract, auv_dive_msgs_py.model, "
+                "auv_dive_msgs_py.scenario, auv_dive_msgs_py.errors, auv_dive_msgs_py.bag, auv_dive_msgs_py.node\n"
+                "from auv_dive_msgs_py.pitch import pitch_as_transported\n"
+                "assert pitch_as_transported(0.1) - 0.1 == 0.0 or abs(pitch_as_transported(0.1) - 0.1) < 1e-16",
+    "observer": "from auv_dive_msgs_py.model import get_model\n"
+                "from auv_dive_observer import make_observer\n"
+                "from auv_dive_observer.session import ObserverSession\n"
+                "m = get_model('paper')\n"
+                "s = ObserverSession(make_observer('nroo', m), m, 10_000_000)\n"
+                "assert len(s.on_measurement(0, [5.0, 0.0], now=0.0)) == 2",
+    "mpc": "from auv_dive_msgs_py.model import get_model\n"
+           "from auv_dive_mpc import make_controller\n"
+           "from auv_dive_mpc.session import MpcSession\n"
+           "s = MpcSession(make_controller('mpc-nmol', get_model('paper')), [5.0, 0.0], 10_000_000)\n"
+           "assert len(s.on_estimate(0, [0.0, 0.0, 0.0, 0.0], False)) == 2\n"
+           "make_controller('nmpc', get_model('paper'))",
+    "plant": "from auv_dive_sim.plant import make_plant\n"
+             "p = make_plant('remus')\n"
+             "p.step(0.0)",
+    "simulate": "from auv_dive_msgs_py.scenario import Scenario\n"
+                "from auv_dive_sim.runner import simulate\n"
+                "log = simulate(Scenario(case=2, duration=0.2))\n"
+                "assert log.x.shape == (20, 4) and abs(log.x[-1, 2] - log.x[0, 2]) > 0",
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_no_rclpy_and_no_ros_messages(name):
+    code = CHECK.format(body=CASES[name], pkgs=ROS_MSG_PACKAGES)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "clean", p.stderr[-2000:]
