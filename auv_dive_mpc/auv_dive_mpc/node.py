@@ -39,7 +39,7 @@ class MpcNode(nc.AnsweringNode, Node):
     def __init__(self, argv=None):
         super().__init__('mpc', automatically_declare_parameters_from_overrides=False)
         p = self._setup(NODE_PARAMS)
-        max_coast_ns = int(round(1e9 * max(0.0, nc.as_float('max_coast_s', p['max_coast_s']))))
+        max_coast_ns = C.ns_from_seconds(max(0.0, nc.as_float('max_coast_s', p['max_coast_s'])))
         from auv_dive_mpc import make_controller
         # The same call as auv_dive_sim.runner.build_controller.
         ctrl = make_controller(self.sc.controller, get_model(self.sc.plant, self.sc.Ts), tuning=self.sc.tuning)

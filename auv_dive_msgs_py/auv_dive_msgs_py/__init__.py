@@ -1,7 +1,13 @@
 """auv_dive_msgs_py: the contract shared by every package of the AUV diving SIL.
 
-The vehicle design model (``model``), topic names, QoS and frames
-(``contract``), message <-> numpy conversion (``convert``) and the rosbag2 MCAP
-format (``bag``).  ``model`` and ``errors`` are pure numpy.
+The vehicle design model (``model``), the scenario (``scenario``), topic names,
+QoS, frames, time base and record names (``contract``), the validators
+(``errors``), pitch <-> quaternion (``pitch``), message <-> numpy conversion
+(``convert``), the rosbag2 MCAP format (``bag/``) and, fenced off, the rclpy
+helpers the four nodes share (``node/``).  Everything but ``convert`` and
+``node`` is importable without rclpy or any ROS message package.
 """
-from .errors import BadInput  # noqa: F401
+from .errors import BadInput
+from .scenario import Scenario
+
+__all__ = ['BadInput', 'Scenario']
