@@ -134,6 +134,8 @@ NODE_CASES = [
 ]
 
 
+@pytest.mark.needs_workspace
+@pytest.mark.slow
 @pytest.mark.parametrize("pkg,exe,ros_args,needles", [c[1:] for c in NODE_CASES], ids=[c[0] for c in NODE_CASES])
 def test_node_bad_input(pkg, exe, ros_args, needles, tmp_path):
     args = [a.replace("{tmp}", str(tmp_path)) for a in ros_args]
@@ -151,7 +153,7 @@ def test_controller_and_gate_config_checks():
     """Np < Nu and min > max bounds are rejected by the validated configs (in process)."""
     from auv_dive_msgs_py.errors import BadInput
     from auv_dive_msgs_py.model import get_model
-    from auv_dive_msgs_py.node_common import MeasurementGate
+    from auv_dive_observer.gate import MeasurementGate
     from auv_dive_mpc import make_controller
 
     m = get_model("paper", 0.01)

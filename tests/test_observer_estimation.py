@@ -7,8 +7,8 @@ from scipy.linalg import solve_discrete_are
 
 from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.model import get_model
-from auv_dive_observer.gain import make_observer
-from auv_dive_observer.nroo import GTerm
+from auv_dive_observer import make_observer
+from auv_dive_observer.base import GTerm
 
 DEG = np.pi / 180
 
@@ -223,6 +223,7 @@ def _rmse(obs, model, xs, us, noise=None):
     return np.sqrt(np.mean(e[:, :2] ** 2, axis=0)), np.max(np.abs(e[:, :2]), axis=0)
 
 
+@pytest.mark.slow
 def test_wave_rmse_nroo_vs_foo(paper, wave_runs):
     """5 seeds x 30 s, sea state 3, noise-free and with 1 cm / 0.1 deg sensor noise.
 
