@@ -5,8 +5,9 @@ as MPC-NMOL; the prediction is eq. (5) itself (the design model resampled to
 the prediction step Tp, no linearisation), as a multiple-shooting NLP solved
 by CasADi + IPOPT (``nmpc_casadi``), warm-started with the previous primal-dual
 solution shifted by one control step.  A failed solve (not converged, or a
-result outside the constraints) falls back to the previous plan's increments
-clipped to the input and rate box, and is counted in ``n_fallback``.
+result outside the constraints) falls back to IPOPT's iterate clipped to the
+input and rate box (the previous plan if the iterate is not finite), is counted
+in ``n_fallback``, and the next solve starts cold.
 """
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ class Nmpc(ControllerBase):
         du = sol.du
         fallback = None
         if not sol.success or sol.max_violation > FEAS_TOL:
-            # the previous plan (shifted) within the input and rate box; hold if there is none
+            # the iterate within the input and rate box (the previous plan, or hold, if not finite)
             prev = np.zeros(cfg.Nu) if self.du_prev is None else np.asarray(self.du_prev, float)
             du = self.cons.box_clip(du if np.all(np.isfinite(du)) else prev, up)
             fallback = "nmpc-not-converged" if not sol.success else "nmpc-infeasible-result"

@@ -50,6 +50,7 @@ def main():
     from auv_dive_mpc.tuning import DEFAULT
     from auv_dive_sim.runner import simulate
 
+    load0 = os.getloadavg()
     sc = Scenario(case=2, duration=a.duration)
     model = get_model(sc.plant, sc.Ts)
     ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
@@ -60,6 +61,7 @@ def main():
              "mpc-nmol": make_controller("mpc-nmol", model)}
     names = list(ctrls)
     T = {n: [] for n in names}
+    C = {n: [] for n in names}        # thread CPU time: less sensitive to other processes' load
     it = {n: [] for n in names}
     d = {n: [] for n in names}
     fb = {n: 0 for n in names}
@@ -74,24 +76,29 @@ def main():
                 c = ctrls[n]
                 c.u_prev = float(log.delta_cmd[k - 1]) if k > 0 else 0.0
                 c.x_prev = np.array(log.xhat[k - 1]) if k > 0 else None
+                c0 = time.thread_time_ns()
                 t0 = time.perf_counter_ns()
                 r = c.step(log.xhat[k], ref)
                 T[n].append((time.perf_counter_ns() - t0) / 1e3)
+                C[n].append((time.thread_time_ns() - c0) / 1e3)
                 it[n].append(r.iterations)
                 d[n].append(r.delta)
                 fb[n] += bool(r.fallback)
     gc.enable()
-    out = {"states": int(a.windows * a.length), "windows": a.windows, "load_avg_end": os.getloadavg()}
+    out = {"states": int(a.windows * a.length), "windows": a.windows, "load_avg_start": load0, "load_avg_end": os.getloadavg()}
     for n in names:
         t = np.array(T[n])
         out[n] = {"median_us": float(np.median(t)), "p99_us": float(np.percentile(t, 99)),
+                  "cpu_median_us": float(np.median(C[n])), "cpu_p99_us": float(np.percentile(C[n], 99)),
                   "iterations_median": float(np.median(it[n])), "iterations_p99": float(np.percentile(it[n], 99)),
                   "iterations_max": int(np.max(it[n])),
                   "fallback_steps": fb[n]}
     for n in ("casadi", "slsqp"):
         out[n]["over_mpc_nmol"] = out[n]["median_us"] / out["mpc-nmol"]["median_us"]
+        out[n]["cpu_over_mpc_nmol"] = out[n]["cpu_median_us"] / out["mpc-nmol"]["cpu_median_us"]
         out[n]["per_state_ratio_median"] = float(np.median(np.array(T[n]) / np.array(T["mpc-nmol"])))
     out["casadi_over_slsqp"] = out["casadi"]["median_us"] / out["slsqp"]["median_us"]
+    out["casadi_over_slsqp_cpu"] = out["casadi"]["cpu_median_us"] / out["slsqp"]["cpu_median_us"]
     out["max_abs_delta_casadi_vs_slsqp_deg"] = float(np.degrees(np.max(np.abs(np.array(d["casadi"]) - np.array(d["slsqp"])))))
     print(json.dumps(out, indent=1))
 
