@@ -37,6 +37,29 @@ Two presets (``make_plant``):
   the design model assumes g(0) = 0 (Assumption 3) and has no (W - B) term;
   pass B=308.0 for Prestero's 9 N positive buoyancy.
 
+Free surface (``remus``, issue 13; ``surface.py``): the sea (or, with no
+waves, the calm mean surface eta = 0) is evaluated at the 20 hull strips and
+the fin, and every hydrodynamic term is weighted by the wetted area
+fraction f_j of the strips (a circle-segment fraction of the 0.191 m
+section): buoyancy (B/n per strip, with its centre at the strip's x and
+the wetted segment's centroid below the axis), added mass (Z_wdot by the
+mean fraction F0, Z_qdot and M_wdot by F1, M_qdot by F2, F_p the |x|^p
+weighted mean of f_j), the linear hull lift and Munk terms (Z_uw U by F0,
+Z_uq and M_uw U by F1, M_uq by F2), the cross-flow drag (Z_w|w| by F0,
+M_q|q| by F3: drag is taken in proportion to the wetted area, like the
+rest) and the fin lift (by the fraction of the section at x_fin = -0.6827 m).
+The weight, the rigid-body inertia and the m U q and -m zg w q terms stay:
+out of the water the vehicle falls under gravity with no hydrodynamic
+force.  Surge U stays fixed at 1.51 m/s (the model has no surge equation),
+also in air: z_dot = w cos(theta) - U sin(theta) keeps the forward speed
+along the body axis, as if the propeller held it; a nose-up vehicle in air
+still climbs at U sin(theta) until gravity (w grows at g cos(theta))
+turns it down.  When every strip and the fin are fully submerged the
+original expressions are used unchanged, so a deep run is bit for bit the
+one before issue 13 (the wave loads aside, which Wheeler stretching
+changes: see ``waves.py``).  The ``paper`` plant is eq. (5) as printed: the
+free surface acts on it only through the wave loads.
+
 Elevator actuator (both presets, SPEC s1 limits, E9): at each step the
 applied angle moves toward the command by at most ``max_rate_rad_s * Ts`` and
 is clipped to +-``max_angle_rad``; it is then held over the whole step (zero
@@ -56,6 +79,7 @@ import numpy as np
 from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.model import PRESETS, RemusCoefficients, check_positive, get_model
 
+from .surface import N_STRIPS, HullStrips, submerged_fraction, wetted_first_moment
 from .waves import SeaState, WaveField
 
 __all__ = ["make_plant", "PaperPlant", "RemusPlant", "DEFAULT_MAX_ANGLE", "DEFAULT_MAX_RATE"]
@@ -140,6 +164,10 @@ class _Plant:
     def _wave_loads(self, t, x) -> np.ndarray:
         return np.zeros(2) if self.waves is None else self.waves.loads(t, x)
 
+    def sea_surface_z(self, t=None) -> float:
+        """z (odom_ned) of the free surface over the CB at t (default: now); 0 in calm water."""
+        return 0.0 if self.waves is None else self.waves.surface_z(self.t if t is None else t)
+
     def _advance(self, x, t, delta):  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -195,17 +223,64 @@ class RemusPlant(_Plant):
         self._WB = self.W - self.B
         self._Ms = -(c.zg * self.W - c.zb * self.B)   # coefficient of sin(theta)
         self._Mc = -(c.xg * self.W - c.xb * self.B)   # coefficient of cos(theta)
+        # Free surface: the strips of the wave field (or of the hull, in calm water)
+        self.strips = waves.strips if waves is not None else HullStrips.of(c, N_STRIPS)
+        ax = np.abs(self.strips.x)
+        # |x|^p weights of the strip fractions (p = 0: force, 1: force-moment, 2: moment, 3: q|q| drag)
+        self._wp = np.array([ax**p / np.sum(ax**p) for p in range(4)])
+        self._eta0 = np.zeros(self.strips.n + 1)
+        self._Bj = self.B / self.strips.n                          # buoyancy per strip, fully wet
+        self._area = math.pi * self.strips.R ** 2
+        self._rigid = (c.m, -c.m * c.xg, -c.m * c.xg, c.Iyy)
+        self._added = (-c.Z_wdot, -c.Z_qdot, -c.M_wdot, -c.M_qdot)
+        self._ZuwU, self._Zuq, self._MuwU, self._Muq = c.Z_uw * U, c.Z_uq, c.M_uw * U, c.M_uq
+        self._mU, self._mxgU = c.m * U, c.m * c.xg * U
         super().__init__(Ts, waves, x0, max_angle_rad, max_rate_rad_s)
 
-    def rhs(self, t: float, x: np.ndarray, delta: float, wave=None) -> tuple[np.ndarray, np.ndarray]:
+    def fractions(self, x, eta=None) -> tuple[np.ndarray, float]:
+        """(wetted fraction of each strip, of the fin section) for state x and eta at the points."""
+        s = self.strips.immersion(float(x[2]), float(x[3]), self._eta0 if eta is None else eta)
+        f = submerged_fraction(s, self.strips.R)
+        return f[:-1], float(f[-1])
+
+    def hydrostatics(self, x, eta=None) -> tuple[float, float]:
+        """(Z_HS (N, body z down), M_HS (N m, nose up)): weight plus the wetted strips' buoyancy."""
+        th = float(x[3])
+        s = self.strips.immersion(float(x[2]), th, self._eta0 if eta is None else eta)[:-1]
+        if self.strips.fully_submerged(s):
+            return self._WB * math.cos(th), self._Ms * math.sin(th) + self._Mc * math.cos(th)
+        return self._partial_hs(s, th)
+
+    def _partial_hs(self, s, th):
+        c = self.coeffs
+        R = self.strips.R
+        f = submerged_fraction(s, R)
+        B = self._Bj * float(np.sum(f))
+        Bx = self._Bj * float(f @ self.strips.x)
+        # centroid of the wetted segment below the axis: first moment / full area
+        Bz = self._Bj * float(np.sum(wetted_first_moment(s, R))) / self._area
+        st, ct = math.sin(th), math.cos(th)
+        return ((self.W - B) * ct,
+                -(c.zg * self.W - c.zb * B - Bz) * st - (c.xg * self.W - c.xb * B - Bx) * ct)
+
+    def _loads_surface(self, t, x):
+        if self.waves is None:
+            return np.zeros(2), self._eta0
+        return self.waves.loads_and_surface(t, x)
+
+    def rhs(self, t: float, x: np.ndarray, delta: float, wave=None, eta=None) -> tuple[np.ndarray, np.ndarray]:
         """(x_dot, [Z_wave, M_wave]) of eq. (1)-(2) at (t, x) for a held elevator delta.
 
-        ``wave``: the loads to use; None evaluates them at (t, x).
+        ``wave``, ``eta``: the loads and the surface elevation at the strips and
+        the fin to use; ``wave`` None evaluates both at (t, x).
         """
-        w, q, _, th = x
+        w, q, z, th = x
         st, ct = math.sin(th), math.cos(th)
         if wave is None:
-            wave = self._wave_loads(t, x)
+            wave, eta = self._loads_surface(t, x)
+        s = self.strips.immersion(z, th, self._eta0 if eta is None else eta)
+        if not self.strips.fully_submerged(s):
+            return self._rhs_surface(x, delta, wave, s), wave
         Fz = (self._n11 * w + self._n12 * q + self._Zww * w * abs(w)
               + self._WB * ct + self._Zd * delta + wave[0])
         Fm = (self._n21 * w + self._n22 * q + self._Mqq * q * abs(q) - self._mzg * w * q
@@ -216,20 +291,39 @@ class RemusPlant(_Plant):
                          w * ct - self.U * st,
                          q]), wave
 
+    def _rhs_surface(self, x, delta, wave, s):
+        """x_dot with every hydrodynamic term weighted by the wetted fractions (module docstring)."""
+        w, q, _, th = x
+        st, ct = math.sin(th), math.cos(th)
+        f = submerged_fraction(s[:-1], self.strips.R)
+        f_fin = float(submerged_fraction(s[-1], self.strips.R))
+        F0, F1, F2, F3 = (float(v) for v in self._wp @ f)
+        Zhs, Mhs = self._partial_hs(s[:-1], th)
+        r, a = self._rigid, self._added
+        m11, m12, m21, m22 = r[0] + a[0] * F0, r[1] + a[1] * F1, r[2] + a[2] * F1, r[3] + a[3] * F2
+        Fz = (F0 * self._ZuwU * w + (self._mU + F1 * self._Zuq) * q + F0 * self._Zww * w * abs(w)
+              + Zhs + f_fin * self._Zd * delta + wave[0])
+        Fm = (F1 * self._MuwU * w + (F2 * self._Muq - self._mxgU) * q + F3 * self._Mqq * q * abs(q)
+              - self._mzg * w * q + Mhs + f_fin * self._Md * delta + wave[1])
+        det = m11 * m22 - m12 * m21
+        return np.array([(m22 * Fz - m12 * Fm) / det, (m11 * Fm - m21 * Fz) / det,
+                         w * ct - self.U * st, q])
+
     def _advance(self, x, t, delta):
         h = self.Ts / self.substeps
         wave0 = None
         for i in range(self.substeps):
             ti = t + i * h
-            # wave_hold: the load of (t_i, x_i) is held over the RK4 step, as the
-            # sampled w(k) of eq. (5); otherwise it is re-evaluated at every stage.
-            held = self._wave_loads(ti, x) if self.wave_hold else None
-            k1, wv = self.rhs(ti, x, delta, held)
+            # wave_hold: the load and the sea surface of (t_i, x_i) are held over
+            # the RK4 step, as the sampled w(k) of eq. (5); otherwise they are
+            # re-evaluated at every stage.
+            held, eta = self._loads_surface(ti, x) if self.wave_hold else (None, None)
+            k1, wv = self.rhs(ti, x, delta, held, eta)
             if wave0 is None:
                 wave0 = wv
-            k2, _ = self.rhs(ti + h / 2, x + h / 2 * k1, delta, held)
-            k3, _ = self.rhs(ti + h / 2, x + h / 2 * k2, delta, held)
-            k4, _ = self.rhs(ti + h, x + h * k3, delta, held)
+            k2, _ = self.rhs(ti + h / 2, x + h / 2 * k1, delta, held, eta)
+            k3, _ = self.rhs(ti + h / 2, x + h / 2 * k2, delta, held, eta)
+            k4, _ = self.rhs(ti + h, x + h * k3, delta, held, eta)
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return x, wave0
 

@@ -46,9 +46,22 @@ Paper eq. (6)-(8) with errata E5 and E6 (SPEC s2):
   Z_wave = sum_j f_j dx (N, body z down), M_wave = -sum_j x_j f_j dx (N m,
   about body y, nose up positive: a downward force ahead of the CB pitches the
   nose down).
-* Strips at or above the mean surface (d_j <= 0, e.g. the initial state z = 0)
-  see the surface kinematics: the attenuation uses max(d_j, 0), so the loads
-  stay bounded when the vehicle breaks the surface.  Lateral (sin beta)
+* Free surface (issue 13, ``surface.py``): the elevation eta_j(t) of the same
+  components is evaluated at every strip (and at the fin), and strip j's axis
+  is s_j = d_j + eta_j below the local free surface.  The kinematics use
+  Wheeler stretching (Wheeler 1970, "Method for calculating forces produced
+  by irregular waves", J. Petroleum Technology 22(3), 359-367): the linear
+  profile between the sea bed and the mean level is stretched to the
+  instantaneous surface, z' = (z - eta) h / (h + eta), which in deep water is
+  the depth below the local surface, so the attenuation is exp(-k_i s_j)
+  with s_j clipped at 0 (a strip whose axis is out of the water but whose
+  lower part is wet sees the surface kinematics).  ``stretching="linear"``
+  keeps the kinematics of linear theory at the mean-level depth,
+  exp(-k max(d_j, 0)) (the behaviour before issue 13, for comparisons).
+  Each strip's Morison load (inertia and drag) is multiplied by its wetted
+  area fraction f(s_j) (``surface.submerged_fraction``): a strip above the
+  local surface gets no wave load, a fully submerged one (s_j >= R) its whole
+  load, bit for bit as before with ``stretching="linear"``.  Lateral (sin beta)
   components are outside the vertical-plane model and are dropped; the strip's
   horizontal position uses x_j, not x_j cos(theta) (a phase error of
   k x (1 - cos theta) cos beta: at theta = 20 deg, beta = 45 deg and the hull
@@ -70,13 +83,18 @@ import numpy as np
 from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.model import RemusCoefficients
 
+from .surface import HullStrips, submerged_fraction
+
 #: Gravity (m/s^2) used by the spectrum and the dispersion relation.
 G = 9.81
 #: Pierson-Moskowitz constants of eq. (6).
 PM_ALPHA = 8.1e-3
 PM_BETA = 3.11
 
-__all__ = ["SeaState", "WaveField", "pm_spectrum", "no_waves", "G"]
+__all__ = ["SeaState", "WaveField", "pm_spectrum", "no_waves", "G", "STRETCHINGS"]
+
+#: Kinematics near the free surface: Wheeler stretching, or linear theory at the mean-level depth.
+STRETCHINGS = ("wheeler", "linear")
 
 
 def _finite(name: str, value, *, lo: float | None = None, lo_open: bool = False) -> float:
@@ -118,7 +136,8 @@ class SeaState:
     sea), Cd, Cm (Morison drag and inertia coefficients), N (components),
     seed (phases and in-bin offsets), rho (kg/m^3), n_strips (hull strips),
     energy_tail (energy fraction cut off at each end of the band),
-    subtract_calm_drag (see the module docstring).
+    subtract_calm_drag, stretching ("wheeler" | "linear", see the module
+    docstring).
     """
 
     Hs: float = 0.88
@@ -131,8 +150,11 @@ class SeaState:
     n_strips: int = 20
     energy_tail: float = 1e-3
     subtract_calm_drag: bool = True
+    stretching: str = "wheeler"
 
     def __post_init__(self):
+        if self.stretching not in STRETCHINGS:
+            raise BadInput(f"unknown stretching {self.stretching!r} (choose from {', '.join(STRETCHINGS)})")
         _finite("Hs", self.Hs, lo=0.0)
         _finite("beta_deg", self.beta_deg)
         _finite("Cd", self.Cd, lo=0.0)
@@ -192,17 +214,21 @@ class WaveField:
         self.cos_beta = math.cos(beta)
         self.omega_e = self.omega - self.k * self.U * self.cos_beta
 
-        # strips (midpoint rule)
+        # strips (midpoint rule) and the fin point
         n = sea.n_strips
-        self.dx = L / n
-        self.x_strips = -L / 2 + (np.arange(n) + 0.5) * self.dx
+        self.strips = HullStrips(L, D, n)
+        self.dx = self.strips.dx
+        self.x_strips = self.strips.x
+        self._R = self.strips.R
+        self._wheeler = sea.stretching == "wheeler"
         self._A = math.pi * D**2 / 4
         self._cm = sea.rho * sea.Cm * self._A          # per unit length, times a_n
         self._cd = 0.5 * sea.rho * sea.Cd * D          # per unit length, times v|v|
 
         # precomputed per call: e^{i(-k x cos beta)} per component x strip, and
         # the weights of the velocity (alpha w) and acceleration (alpha w^2) sums
-        self._Ex = np.exp(-1j * np.outer(self.k, self.x_strips * self.cos_beta))
+        # (the last column is the fin, where only eta is needed)
+        self._Ex = np.exp(-1j * np.outer(self.k, self.strips.points * self.cos_beta))
         self._Wva = np.vstack([self.alpha * self.omega, self.alpha * self.omega**2])
         self._negk = -self.k[:, None]
         # no wave energy and no drag to add back: the loads are identically zero
@@ -250,17 +276,55 @@ class WaveField:
         aw, aw2 = self._Wva
         return -(aw @ s), -(aw2 @ c), aw @ c, -(aw2 @ s)
 
+    def surface_points(self, t: float) -> np.ndarray:
+        """eta (m, up) at the strips and the fin (``strips.points``) at time t."""
+        if self._calm:
+            return np.zeros(self.strips.n + 1)
+        rot = np.exp(1j * (self.omega_e * float(t) + self.phases))
+        return self.alpha @ (rot[:, None] * self._Ex).real
+
+    def strip_elevation(self, t, chunk: int = 256) -> np.ndarray:
+        """eta (m, up) at the strips for each time of ``t``: shape (len(t), n_strips)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        n = self.strips.n
+        out = np.zeros((t.size, n))
+        if self._calm:
+            return out
+        ph = self.phases[None, :] - self.k[None, :] * (self.x_strips * self.cos_beta)[:, None]  # (S, N)
+        for s in range(0, t.size, chunk):
+            tt = t[s:s + chunk]
+            arg = tt[:, None, None] * self.omega_e[None, None, :] + ph[None, :, :]
+            out[s:s + chunk] = np.cos(arg) @ self.alpha
+        return out
+
+    def surface_z(self, t: float) -> float:
+        """The free surface's z (odom_ned, down positive: a crest is negative) over the CB at time t."""
+        if self._calm:
+            return 0.0
+        return -float(np.cos(self.omega_e * float(t) + self.phases) @ self.alpha)
+
     def loads(self, t: float, x) -> np.ndarray:
         """[Z_wave (N, body z down), M_wave (N m, nose up)] at time t, state x (eq. 7, E5, E6)."""
+        return self.loads_and_surface(t, x)[0]
+
+    def loads_and_surface(self, t: float, x) -> tuple[np.ndarray, np.ndarray]:
+        """(loads as ``loads``, eta at ``strips.points``) at time t, state x."""
         if self._calm:
-            return np.zeros(2)
+            return np.zeros(2), np.zeros(self.strips.n + 1)
         w, q, z, theta = float(x[0]), float(x[1]), float(x[2]), float(x[3])
         st, ct = math.sin(theta), math.cos(theta)
         xs = self.x_strips
-        depth = np.maximum(z - xs * st, 0.0)                      # (S,)
-        # e^{i psi_ij} e^{-k_i d_j}: psi = w_e t + phi - k x cos(beta)
+        S = xs.size
+        # e^{i psi_ij}: psi = w_e t + phi - k x cos(beta), at the strips and the fin
         rot = np.exp(1j * (self.omega_e * t + self.phases))        # (N,)
-        E = (rot[:, None] * self._Ex) * np.exp(self._negk * depth)  # (N, S)
+        P = rot[:, None] * self._Ex                                # (N, S + 1)
+        eta = self.alpha @ P.real                                  # (S + 1,)
+        d = z - xs * st                                            # strip axis depth below z = 0
+        s_imm = d + eta[:S]                                        # ... below the local surface
+        frac = submerged_fraction(s_imm, self._R)
+        # Wheeler: kinematics at the depth below the local surface; linear: below z = 0
+        depth = np.maximum(s_imm if self._wheeler else d, 0.0)
+        E = P[:, :S] * np.exp(self._negk * depth)                  # (N, S)
         Sc = self._Wva @ E                                         # (2, S): [alpha w; alpha w^2] sums
         cos_v, sin_v = Sc[0].real, Sc[0].imag                     # sum alpha w e^-kd (cos, sin) psi
         cos_a, sin_a = Sc[1].real, Sc[1].imag
@@ -274,8 +338,8 @@ class WaveField:
         drag = v_rel * np.abs(v_rel)
         if self.sea.subtract_calm_drag:
             drag = drag + v_s * np.abs(v_s)
-        f = self._cm * a_n + self._cd * drag
-        return self._Wzm @ f
+        f = (self._cm * a_n + self._cd * drag) * frac
+        return self._Wzm @ f, eta
 
 
 def no_waves(U: float = 1.51, hull: RemusCoefficients | None = None) -> WaveField:
