@@ -47,6 +47,7 @@ SPEC_S4 = {
     '/auv/mpc/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     '/auv/observer/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     '/auv/sim/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/auv/sea_surface': 'geometry_msgs/msg/PointStamped',
 }
 
 
@@ -54,7 +55,7 @@ def test_topic_table_matches_spec():
     assert {n: t.type for n, t in k.TOPICS.items()} == SPEC_S4
     assert (k.CLOCK, k.MEASUREMENT, k.STATE_ESTIMATE, k.ELEVATOR_CMD, k.GROUND_TRUTH,
             k.WAVE_WRENCH, k.REFERENCE, k.MPC_DIAGNOSTICS, k.OBSERVER_DIAGNOSTICS,
-            k.SIM_DIAGNOSTICS) == tuple(SPEC_S4)
+            k.SIM_DIAGNOSTICS, k.SEA_SURFACE) == tuple(SPEC_S4)
     assert k.WORLD_FRAME == 'odom_ned' and k.BODY_FRAME == 'base_link_frd'
     for name, spec in k.TOPICS.items():
         cls = k.type_class(spec.type)

@@ -8,7 +8,8 @@ time, QP iterations, converged, active constraints, violation, fallback).
 
 The setpoint starts at the parameters (z_ref m, theta_ref_deg deg) and follows
 /auv/reference (latched, so a setpoint published before this node started is
-received too).  An estimate whose stamp was already answered (a lockstep
+received too); with ``depth_ref_rate`` > 0 the depth setpoint the controller
+sees is ramped from z0 toward it (``Scenario.depth_reference``).  An estimate whose stamp was already answered (a lockstep
 retransmission) gets the same command again without a new solve: the
 controller is stateful (u(k-1), warm start), so solving twice would change it.
 
@@ -61,7 +62,7 @@ class MpcNode(nc.AnsweringNode, Node):
         from auv_dive_mpc import make_controller
         # The same call as auv_dive_sim.runner.build_controller.
         self.ctrl = make_controller(self.sc.controller, get_model(self.sc.plant, self.sc.Ts),
-                                    tuning=self.sc.tuning)
+                                    tuning=self.sc.tuning, **self.sc.actuator_overrides)
         self.ref = np.array([self.sc.z_ref, np.deg2rad(self.sc.theta_ref_deg)])
         self.pub = self.create_publisher(cv.JointState, C.ELEVATOR_CMD, C.qos_profile(C.ELEVATOR_CMD))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.MPC_DIAGNOSTICS,
@@ -150,7 +151,10 @@ class MpcNode(nc.AnsweringNode, Node):
                          f'(> max_coast_s): holding {u:.6g} rad')
         else:
             try:
-                res = self.ctrl.step(xhat, self.ref)
+                ref = self.ref
+                if self.sc.depth_ref_rate > 0:   # ramped from z0 toward the setpoint (Scenario.depth_reference)
+                    ref = np.array([self.sc.depth_reference(t_ns // self.sc.Ts_ns * self.sc.Ts, ref[0]), ref[1]])
+                res = self.ctrl.step(xhat, ref)
                 u = float(res.delta)
                 values = nc.controller_diag_values(res)
                 status = str(res.status)

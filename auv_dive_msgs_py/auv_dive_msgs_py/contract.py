@@ -27,6 +27,7 @@ STATE_ESTIMATE = '/auv/state_estimate'
 ELEVATOR_CMD = '/auv/elevator_cmd'
 GROUND_TRUTH = '/auv/ground_truth'
 WAVE_WRENCH = '/auv/wave_wrench'
+SEA_SURFACE = '/auv/sea_surface'
 REFERENCE = '/auv/reference'
 MPC_DIAGNOSTICS = '/auv/mpc/diagnostics'
 OBSERVER_DIAGNOSTICS = '/auv/observer/diagnostics'
@@ -89,6 +90,9 @@ TOPICS: Dict[str, TopicSpec] = {t.name: t for t in (
               LOCKSTEP_QOS, 'true state'),
     TopicSpec(WAVE_WRENCH, 'geometry_msgs/msg/WrenchStamped', 'sim', ('recorder',),
               LOCKSTEP_QOS, 'force.z = Z_wave, torque.y = M_wave'),
+    TopicSpec(SEA_SURFACE, 'geometry_msgs/msg/PointStamped', 'sim', ('recorder',),
+              LOCKSTEP_QOS, "point.z = the free surface's z in odom_ned over the vehicle's CB "
+              '(a crest is negative)'),
     TopicSpec(REFERENCE, 'geometry_msgs/msg/PoseStamped', 'user', ('mpc', 'recorder'),
               LATCHED_QOS, 'depth and pitch setpoint, changeable at run time'),
     TopicSpec(MPC_DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', 'mpc', ('recorder',),

@@ -40,7 +40,7 @@ ensure_ros_env()
 
 from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
-from geometry_msgs.msg import (PoseStamped, PoseWithCovarianceStamped,  # noqa: E402
+from geometry_msgs.msg import (PointStamped, PoseStamped, PoseWithCovarianceStamped,  # noqa: E402
                                WrenchStamped)
 from nav_msgs.msg import Odometry  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -271,6 +271,19 @@ def wave_wrench_msg(t_ns: int, Z: float, M: float,
 def wave_wrench_to_w(msg) -> Tuple[int, np.ndarray]:
     """WrenchStamped -> (t_ns, w = [Z_wave, M_wave])."""
     return header_ns(msg), np.array([msg.wrench.force.z, msg.wrench.torque.y])
+
+
+# --- /auv/sea_surface ----------------------------------------------------------------
+def sea_surface_msg(t_ns: int, z_surface: float, frame_id: str = WORLD_FRAME) -> PointStamped:
+    """Free-surface z over the CB (odom_ned, down positive: a crest is negative) -> PointStamped."""
+    m = _set_header(PointStamped(), t_ns, frame_id)
+    m.point.z = float(z_surface)
+    return m
+
+
+def sea_surface_to_z(msg) -> Tuple[int, float]:
+    """PointStamped -> (t_ns, free-surface z)."""
+    return header_ns(msg), float(msg.point.z)
 
 
 # --- /clock --------------------------------------------------------------------------

@@ -8,12 +8,13 @@ run and the metrics, so a run is described in exactly one place.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields
 
 from .errors import BadInput, as_number
 from .model import PRESETS, TS_PAPER
 
-CASES = (1, 2)
+CASES = (1, 2, 3)
 OBSERVERS = ("nroo", "foo", "truth")
 CONTROLLERS = ("mpc-nmol", "nmpc")
 TUNINGS = ("default", "paper")
@@ -29,9 +30,37 @@ def _choice(name, v, choices):
     return v
 
 
+#: Documented ranges of the issue-13 options (closed intervals; exit 2 outside).
+Z0_RANGE_M = (-2.0, 100.0)          # initial depth: up to 2 m above the sea (drop tests) .. 100 m (REMUS 100 rating)
+THETA0_RANGE_DEG = (-45.0, 45.0)    # initial pitch
+RATE_MAX_RANGE_DEG_S = (0.5, 60.0)  # elevator slew rate (printed 5; servo fins reach ~60)
+DELTA_MAX_RANGE_DEG = (1.0, 45.0)   # elevator travel (printed 30; a fin stalls past ~45)
+DEPTH_REF_RATE_RANGE_M_S = (0.0, 1.0)  # 0 = off; REMUS dives at ~0.3-0.5 m/s at 1.5 m/s surge
+
+
+def _in_range(name, v, lo, hi, unit):
+    v = _finite(name, v)
+    if not (lo <= v <= hi):
+        raise BadInput(f"{name} {v:g} {unit} is outside the documented range [{lo:g}, {hi:g}] {unit}")
+    return v
+
+
 @dataclass(frozen=True)
 class Scenario:
-    """Case 1 = no waves, Case 2 = waves (paper section 5.2)."""
+    """Case 1 = no waves, Case 2 = waves (paper section 5.2), Case 3 = waves,
+    starting at the reference depth (depth keeping).
+
+    Initial state and actuator (issue 13), ranges enforced (BadInput outside):
+    z0 (m, down) initial depth, in [-2, 100]; None = the case's start (0 for
+    cases 1 and 2, z_ref for case 3; case 3 with another z0 is an error).
+    theta0_deg (deg, nose up) initial pitch, in [-45, 45].
+    rate_max_deg_s (deg/s) elevator slew-rate limit, in [0.5, 60], and
+    delta_max_deg (deg) elevator angle limit, in [1, 45]: the plant's
+    actuator AND the controller's constraints (defaults: the printed 5 and 30).
+    depth_ref_rate (m/s) ramped depth reference, in [0, 1]: 0 = off (a step
+    to z_ref); > 0: the controller's depth reference moves from z0 toward
+    z_ref at this rate (``depth_reference``).
+    """
 
     case: int = 2
     observer: str = "nroo"
@@ -49,12 +78,17 @@ class Scenario:
     sigma_z: float = 0.0
     sigma_theta_deg: float = 0.0
     observer_gain: str = "auto"
+    z0: float | None = None
+    theta0_deg: float = 0.0
+    rate_max_deg_s: float = 5.0
+    delta_max_deg: float = 30.0
+    depth_ref_rate: float = 0.0
 
     def __post_init__(self):
         try:
             case = int(self.case)
         except (TypeError, ValueError):
-            raise BadInput(f"unknown case {self.case!r} (choose from 1, 2)") from None
+            raise BadInput(f"unknown case {self.case!r} (choose from 1, 2, 3)") from None
         object.__setattr__(self, "case", _choice("case", case, CASES))
         _choice("observer", self.observer, OBSERVERS)
         _choice("controller", self.controller, CONTROLLERS)
@@ -80,6 +114,19 @@ class Scenario:
         object.__setattr__(self, "seed", s)
         if self.plant == "paper" and abs(self.Ts - TS_PAPER) > 1e-12:
             raise BadInput(f"Ts {self.Ts!r}: the paper plant is the printed model at Ts = {TS_PAPER}")
+        z0 = self.z_ref if (self.z0 is None and case == 3) else (0.0 if self.z0 is None else self.z0)
+        z0 = _in_range("z0", z0, *Z0_RANGE_M, "m")
+        if case == 3 and z0 != self.z_ref:
+            raise BadInput(f"case 3 starts at the reference depth z_ref = {self.z_ref:g} m, got z0 = {z0:g} m "
+                           "(use case 2 with z0 for another start)")
+        object.__setattr__(self, "z0", z0)
+        object.__setattr__(self, "theta0_deg", _in_range("theta0_deg", self.theta0_deg, *THETA0_RANGE_DEG, "deg"))
+        object.__setattr__(self, "rate_max_deg_s",
+                           _in_range("rate_max_deg_s", self.rate_max_deg_s, *RATE_MAX_RANGE_DEG_S, "deg/s"))
+        object.__setattr__(self, "delta_max_deg",
+                           _in_range("delta_max_deg", self.delta_max_deg, *DELTA_MAX_RANGE_DEG, "deg"))
+        object.__setattr__(self, "depth_ref_rate",
+                           _in_range("depth_ref_rate", self.depth_ref_rate, *DEPTH_REF_RATE_RANGE_M_S, "m/s"))
         if self.duration < self.Ts:
             raise BadInput(f"duration {self.duration!r} s is shorter than one sample ({self.Ts} s)")
 
@@ -101,7 +148,34 @@ class Scenario:
 
     @property
     def waves_on(self) -> bool:
-        return self.case == 2
+        return self.case in (2, 3)
+
+    @property
+    def x0(self) -> list:
+        """Initial true state [w, q, z, theta] (SI, rad)."""
+        return [0.0, 0.0, float(self.z0), math.radians(self.theta0_deg)]
+
+    @property
+    def delta_max_rad(self) -> float:
+        return math.radians(self.delta_max_deg)
+
+    @property
+    def rate_max_rad_s(self) -> float:
+        return math.radians(self.rate_max_deg_s)
+
+    @property
+    def actuator_overrides(self) -> dict:
+        """The MpcConfig fields the scenario's actuator sets (plant and controller share them)."""
+        return {"delta_max_rad": self.delta_max_rad, "rate_max_rad_s": self.rate_max_rad_s}
+
+    def depth_reference(self, t: float, z_target: float | None = None) -> float:
+        """The controller's depth reference at t (s): z_target (default z_ref), ramped from z0
+        at ``depth_ref_rate`` when that is > 0."""
+        zt = self.z_ref if z_target is None else float(z_target)
+        if self.depth_ref_rate <= 0:
+            return zt
+        step = self.depth_ref_rate * max(float(t), 0.0)
+        return self.z0 + min(max(zt - self.z0, -step), step)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -19,7 +19,7 @@ from auv_dive_msgs_py.scenario import Scenario
 
 #: The topics an in-process run records (the graph records the same).
 RECORDED = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.STATE_ESTIMATE, C.ELEVATOR_CMD,
-            C.WAVE_WRENCH, C.REFERENCE, C.MPC_DIAGNOSTICS)
+            C.WAVE_WRENCH, C.REFERENCE, C.MPC_DIAGNOSTICS, C.SEA_SURFACE)
 #: Metadata record holding the scenario of the run, so `report` knows what ran.
 SCENARIO_RECORD = "auv_dive_scenario"
 
@@ -61,6 +61,9 @@ class BagSink:
 
     def wave_wrench(self, t_ns, w):
         self._put(C.WAVE_WRENCH, self._cv.wave_wrench_msg(t_ns, float(w[0]), float(w[1])), t_ns)
+
+    def sea_surface(self, t_ns, z_surface):
+        self._put(C.SEA_SURFACE, self._cv.sea_surface_msg(t_ns, z_surface), t_ns)
 
     def reference(self, t_ns, ref):
         self._put(C.REFERENCE, self._cv.reference_msg(t_ns, float(ref[0]), float(ref[1])), t_ns)
@@ -170,6 +173,8 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
             t_ns, v = cv.elevator_to_delta(msg)
         elif topic == C.WAVE_WRENCH:
             t_ns, v = cv.wave_wrench_to_w(msg)
+        elif topic == C.SEA_SURFACE:
+            t_ns, v = cv.sea_surface_to_z(msg)
         elif topic == C.MPC_DIAGNOSTICS:
             t_ns = cv.header_ns(msg)
             v = cv.diagnostics_to_dict(msg)
@@ -199,6 +204,9 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
     cmd = np.array([rows[C.ELEVATOR_CMD][k] for k in ks], float)
     y = np.array([rows[C.MEASUREMENT].get(k, x[i, 2:]) for i, k in enumerate(ks)])
     wave = np.array([rows[C.WAVE_WRENCH].get(k, (0.0, 0.0)) for k in ks], float)
+    # /auv/sea_surface (older bags have none: None, the figures then draw the mean surface only)
+    sea = (np.array([rows[C.SEA_SURFACE].get(k, np.nan) for k in ks], float)
+           if rows[C.SEA_SURFACE] else None)
     diags = [rows[C.MPC_DIAGNOSTICS].get(k, {}) for k in ks]
     values = [d.get("values", d) if isinstance(d, dict) else {} for d in diags]
     # The applied angle is the plant's rate-limited response to the commands.
@@ -212,7 +220,7 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
         converged=np.array([bool(v.get("converged", True)) for v in values]),
         max_violation=np.array([float(v.get("max_violation", 0.0)) for v in values]),
         fallback=[(k, v["fallback"]) for k, v in zip(ks, values) if v.get("fallback")],
-        truncated=truncated,
+        truncated=truncated, sea_surface=sea,
     )
     # Where the scenario came from, for `report` to say (RunLog has no field for it).
     log.scenario_from_bag = from_bag
@@ -224,7 +232,8 @@ def applied_elevator(cmd: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Replay the plant's actuator limits on the commands (as plant.py applies them)."""
     from .plant import make_plant
 
-    plant = make_plant(scenario.plant, Ts=scenario.Ts)
+    plant = make_plant(scenario.plant, Ts=scenario.Ts, max_angle_rad=scenario.delta_max_rad,
+                       max_rate_rad_s=scenario.rate_max_rad_s)
     out = np.empty(len(cmd))
     for i, u in enumerate(cmd):
         plant.step(u)  # calm water: only the actuator state matters here

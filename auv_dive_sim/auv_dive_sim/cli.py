@@ -29,7 +29,8 @@ def _print_json(obj) -> None:
 
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--case", type=int, default=2, help="1 = no waves, 2 = waves (default 2)")
+    p.add_argument("--case", type=int, default=2,
+                   help="1 = no waves, 2 = waves, 3 = waves starting at the reference depth (default 2)")
     p.add_argument("--observer", default="nroo", help=f"{'|'.join(OBSERVERS)} (default nroo)")
     p.add_argument("--controller", default="mpc-nmol", help=f"{'|'.join(CONTROLLERS)} (default mpc-nmol)")
     p.add_argument("--tuning", default="default", help=f"{'|'.join(TUNINGS)} (default default)")
@@ -45,6 +46,16 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sigma-theta", type=float, default=0.0, dest="sigma_theta_deg", help="pitch sensor noise std, deg")
     p.add_argument("--observer-gain", default="auto", dest="observer_gain",
                    help=f"{'|'.join(GAINS)}: auto = printed G with --tuning paper, synthesised otherwise")
+    p.add_argument("--z0", type=float, default=None, dest="z0",
+                   help="initial depth, m, in [-2, 100] (default 0; case 3: the reference depth)")
+    p.add_argument("--theta0-deg", type=float, default=0.0, dest="theta0_deg",
+                   help="initial pitch, deg, in [-45, 45] (default 0)")
+    p.add_argument("--rate-max-deg-s", type=float, default=5.0, dest="rate_max_deg_s",
+                   help="elevator rate limit of plant and controller, deg/s, in [0.5, 60] (default 5)")
+    p.add_argument("--delta-max-deg", type=float, default=30.0, dest="delta_max_deg",
+                   help="elevator angle limit of plant and controller, deg, in [1, 45] (default 30)")
+    p.add_argument("--depth-ref-rate", type=float, default=0.0, dest="depth_ref_rate",
+                   help="ramp the depth reference from z0 at this rate, m/s, in [0, 1] (default 0 = step)")
 
 
 def _scenario(args) -> Scenario:
@@ -53,6 +64,8 @@ def _scenario(args) -> Scenario:
         plant=args.plant, duration=args.duration, seed=args.seed, Hs=args.Hs, beta_deg=args.beta_deg,
         n_waves=args.n_waves, z_ref=args.z_ref, theta_ref_deg=args.theta_ref_deg, sigma_z=args.sigma_z,
         sigma_theta_deg=args.sigma_theta_deg, observer_gain=args.observer_gain,
+        z0=args.z0, theta0_deg=args.theta0_deg, rate_max_deg_s=args.rate_max_deg_s,
+        delta_max_deg=args.delta_max_deg, depth_ref_rate=args.depth_ref_rate,
     )
 
 

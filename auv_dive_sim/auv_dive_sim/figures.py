@@ -35,12 +35,31 @@ def plot_run(log, out_dir: str) -> list[str]:
         paths.append(path)
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
+    # The sea: mean surface z = 0, the free surface over the CB (/auv/sea_surface)
+    # and the hull's broached intervals (any part above the local surface), shaded.
+    sea = getattr(log, "sea_surface", None)
+    if sea is not None and np.any(np.isfinite(sea)):
+        ax.fill_between(t, sea, np.nanmin(sea) - 0.3, color="tab:cyan", alpha=0.25, lw=0, label="air (above the sea)")
+        ax.plot(t, sea, color="tab:cyan", lw=0.8, label="sea surface over the vehicle")
+    ax.axhline(0.0, color="tab:blue", lw=0.8, ls=":", label="mean surface z = 0")
+    try:
+        from .metrics import surface_mask
+        b = surface_mask(log)
+    except (ValueError, AttributeError):
+        b = None
+    if b is not None and b.any():
+        edges = np.flatnonzero(np.diff(np.r_[0, b.astype(int), 0]))
+        for i, (a, e) in enumerate(zip(edges[::2], edges[1::2])):
+            ax.axvspan(t[a], t[min(e, len(t) - 1)], color="r", alpha=0.2, lw=0,
+                       label="broached" if i == 0 else None)
     ax.plot(t, log.x[:, 2], label="depth z")
+    if getattr(log, "z_ref_used", None) is not None and sc.depth_ref_rate > 0:
+        ax.plot(t, log.z_ref_used, color="k", lw=0.8, ls="-.", label="ramped reference")
     ax.axhline(sc.z_ref, color="k", ls="--", lw=0.8, label="reference")
     ax.axhspan(sc.z_ref - 0.05, sc.z_ref + 0.05, color="g", alpha=0.15, label="±0.05 m")
     ax.invert_yaxis()
     ax.set(xlabel="time (s)", ylabel="depth (m, down)", title="Depth — " + _label(sc))
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="best", fontsize=7, ncol=2)
     save(fig, "depth.png")
 
     fig, ax = plt.subplots(figsize=(8, 3.5))

@@ -1,6 +1,20 @@
 """metrics.json of a run (SPEC s7), from a RunLog (in process) or a bag (report).
 
-Settling: the first time after which |z - z_ref| stays within 0.05 m.
+Settling: the first time after which |z - z_ref| stays within 0.05 m (null
+under waves, where no controller holds 0.05 m).  The wave case is judged by
+"depth": {"rms_after_30s_m", "max_abs_after_30s_m"} and "pitch":
+{"rms_after_30s_deg"} (error from the target z_ref / theta_ref over t >= 30 s;
+null for runs of 30 s or less).
+
+"surface" (issue 13): "min_depth_m" (shallowest CB depth, negative = above
+the mean surface), "time_broached_s" (samples x Ts with any part of the hull
+above the local free surface: the top of a hull strip, axis depth - D/2,
+above eta at that strip; ``surface.hull_clearance``), "broach_events"
+(runs of broached samples; a run starting at t = 0 counts), and
+"first_submerged_s" (first sample with the whole hull under the local
+surface, null if never).  The elevations at the strips are those of the
+scenario's own sea (the wave field is deterministic given the scenario),
+zero in calm water.
 """
 from __future__ import annotations
 
@@ -34,6 +48,42 @@ def settling_time(t: np.ndarray, z: np.ndarray, z_ref: float, band: float = SETT
     return float(t[last + 1])
 
 
+#: Start of the window of the wave-case statistics (s).
+AFTER_S = 30.0
+
+
+def surface_mask(log) -> np.ndarray:
+    """Per sample: is part of the hull above the local free surface (module docstring)?"""
+    from auv_dive_msgs_py.model import RemusCoefficients, get_model
+
+    from .surface import HullStrips, broached, hull_clearance
+    from .waves import SeaState, WaveField
+
+    sc = log.scenario
+    t, z, th = log.t, log.x[:, 2], log.x[:, 3]
+    if sc.waves_on:
+        wf = WaveField(SeaState(Hs=sc.Hs, beta_deg=sc.beta_deg, N=sc.n_waves, seed=sc.seed),
+                       U=get_model(sc.plant, sc.Ts).U)
+        strips, eta = wf.strips, wf.strip_elevation(t)
+    else:
+        strips = HullStrips.of(RemusCoefficients())
+        eta = np.zeros((len(t), strips.n))
+    return broached(hull_clearance(strips, z, th, eta))
+
+
+def surface_metrics(log) -> dict:
+    """The "surface" block (module docstring) of a RunLog-like object."""
+    sc = log.scenario
+    t, z = log.t, log.x[:, 2]
+    if not len(t):
+        return {"min_depth_m": None, "time_broached_s": None, "broach_events": None, "first_submerged_s": None}
+    b = surface_mask(log)
+    events = int(b[0]) + int(np.sum(b[1:] & ~b[:-1]))
+    under = np.nonzero(~b)[0]
+    return {"min_depth_m": _f(np.min(z)), "time_broached_s": _f(np.sum(b) * sc.Ts),
+            "broach_events": events, "first_submerged_s": _f(t[under[0]]) if len(under) else None}
+
+
 def compute_metrics(log, rate_max_rad_s: float | None = None) -> dict:
     """The SPEC s7 metrics of a RunLog-like object (attributes as in runner.RunLog)."""
     sc = log.scenario
@@ -53,14 +103,17 @@ def compute_metrics(log, rate_max_rad_s: float | None = None) -> dict:
     delta = log.delta
     rate = np.abs(np.diff(delta)) / Ts if len(delta) > 1 else np.zeros(0)
     if rate_max_rad_s is None:
-        rate_max_rad_s = np.deg2rad(5.0)
+        rate_max_rad_s = float(getattr(sc, "rate_max_rad_s", np.deg2rad(5.0)))
+    delta_max = float(getattr(sc, "delta_max_rad", DELTA_MAX_RAD))
+    late = t >= AFTER_S - 1e-9
+    late_ok = bool(late.any()) and t[-1] > AFTER_S
     # Constraint satisfaction is judged on the commands the controller issued
     # (the actuator would hide a violation by clipping) and on the true pitch.
     cmd = np.asarray(log.delta_cmd, float)
     cmd_rate = np.abs(np.diff(np.concatenate([[0.0], cmd]))) / Ts
     violations = int(
         np.sum(~np.isfinite(cmd))
-        + np.sum(np.abs(cmd) > DELTA_MAX_RAD + _TOL)
+        + np.sum(np.abs(cmd) > delta_max + _TOL)
         + np.sum(cmd_rate > rate_max_rad_s * (1 + 1e-6) + _TOL)
         + np.sum(np.abs(theta) > THETA_MAX_RAD + _TOL)
     )
@@ -82,14 +135,19 @@ def compute_metrics(log, rate_max_rad_s: float | None = None) -> dict:
             "overshoot_m": _f(overshoot),
             "rmse_after_settling_m": _f(rmse_after),
             "final_error_m": _f(z[-1] - z_ref) if len(z) else None,
+            "rms_after_30s_m": _f(np.sqrt(np.mean((z[late] - z_ref) ** 2))) if late_ok else None,
+            "max_abs_after_30s_m": _f(np.max(np.abs(z[late] - z_ref))) if late_ok else None,
         },
         "pitch": {
             "max_abs_deg": _f(np.degrees(np.max(np.abs(theta)))) if len(theta) else None,
             "rmse_deg": _f(np.degrees(np.sqrt(np.mean((theta - theta_ref) ** 2)))) if len(theta) else None,
+            "rms_after_30s_deg": (_f(np.degrees(np.sqrt(np.mean((theta[late] - theta_ref) ** 2))))
+                                  if late_ok else None),
         },
+        "surface": surface_metrics(log),
         "elevator": {
             "max_abs_deg": _f(np.degrees(np.max(np.abs(delta)))) if len(delta) else None,
-            "saturated_fraction": _f(np.mean(np.abs(delta) >= DELTA_MAX_RAD - 1e-6)) if len(delta) else None,
+            "saturated_fraction": _f(np.mean(np.abs(delta) >= delta_max - 1e-6)) if len(delta) else None,
             "max_rate_deg_s": _f(np.degrees(np.max(rate))) if len(rate) else 0.0,
         },
         "constraint_violations": violations,

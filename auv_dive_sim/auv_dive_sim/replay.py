@@ -142,7 +142,7 @@ def load_plan(bag: str, rerun: str) -> ReplayPlan:
                'both': (C.STATE_ESTIMATE, C.ELEVATOR_CMD)}[rerun]
     outputs = awaited + tuple(d for r, d in (('observer', C.OBSERVER_DIAGNOSTICS),
                                              ('mpc', C.MPC_DIAGNOSTICS)) if r in roles)
-    wanted = set(need) | {C.REFERENCE, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH} | set(awaited)
+    wanted = set(need) | {C.REFERENCE, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH, C.SEA_SURFACE} | set(awaited)
     Ts_ns = sc.Ts_ns
     by_topic: Dict[str, Dict[int, bytes]] = {t: {} for t in wanted}
     classes = {t: C.type_class(C.topic_type(t)) for t in wanted}
@@ -183,7 +183,7 @@ def load_plan(bag: str, rerun: str) -> ReplayPlan:
             dec[k] = cv.odometry_to_x(msg)[1] if t == C.STATE_ESTIMATE else cv.elevator_to_delta(msg)[1]
         recorded[t] = dec
     inputs = {t: by_topic[t] for t in need}
-    passthrough = {t: by_topic[t] for t in (C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH)
+    passthrough = {t: by_topic[t] for t in (C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH, C.SEA_SURFACE)
                    if t not in need and by_topic[t]}
     return ReplayPlan(bag=bag, rerun=rerun, scenario=sc, scenario_from_bag=from_bag, steps=steps,
                       inputs=inputs, references=refs, passthrough=passthrough, recorded=recorded,

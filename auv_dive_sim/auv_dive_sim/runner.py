@@ -39,6 +39,8 @@ class RunLog:
     fallback: list = field(default_factory=list)
     observer_faults: list = field(default_factory=list)
     truncated: bool = False
+    sea_surface: np.ndarray | None = None  # free-surface z over the CB at t_k (/auv/sea_surface)
+    z_ref_used: np.ndarray | None = None   # the depth reference the controller saw (ramped or z_ref)
 
     @property
     def reference(self) -> np.ndarray:
@@ -55,7 +57,8 @@ def build_plant(sc: Scenario):
     waves = None
     if sc.waves_on:
         waves = WaveField(SeaState(Hs=sc.Hs, beta_deg=sc.beta_deg, N=sc.n_waves, seed=sc.seed), U=get_model(sc.plant, sc.Ts).U)
-    plant = make_plant(sc.plant, Ts=sc.Ts, waves=waves)
+    plant = make_plant(sc.plant, Ts=sc.Ts, waves=waves, x0=sc.x0, max_angle_rad=sc.delta_max_rad,
+                       max_rate_rad_s=sc.rate_max_rad_s)
     # The sensor noise stream is seeded apart from the waves so turning noise on
     # does not change the sea.
     sensors = Sensors(sigma_z=sc.sigma_z, sigma_theta=np.deg2rad(sc.sigma_theta_deg), seed=sc.seed + 1_000_003)
@@ -74,7 +77,8 @@ def build_observer(sc: Scenario):
 def build_controller(sc: Scenario):
     from auv_dive_mpc import make_controller
 
-    return make_controller(sc.controller, get_model(sc.plant, sc.Ts), tuning=sc.tuning)
+    return make_controller(sc.controller, get_model(sc.plant, sc.Ts), tuning=sc.tuning,
+                           **sc.actuator_overrides)
 
 
 def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
@@ -89,7 +93,7 @@ def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
         scenario=sc, t=np.arange(K) * sc.Ts, x=np.zeros((K, 4)), y=np.zeros((K, 2)),
         xhat=np.zeros((K, 4)), delta_cmd=np.zeros(K), delta=np.zeros(K), wave=np.zeros((K, 2)),
         solve_time_us=np.zeros(K), qp_iterations=np.zeros(K, int), converged=np.ones(K, bool),
-        max_violation=np.zeros(K),
+        max_violation=np.zeros(K), sea_surface=np.zeros(K), z_ref_used=np.zeros(K),
     )
     if sink is not None:
         sink.reference(0, ref)
@@ -101,12 +105,14 @@ def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
     for k in range(K):
         t_ns = k * Ts_ns
         x = plant.x
+        z_sea = plant.sea_surface_z()  # the free surface over the CB at t_k
         y = sensors.measure(x)
         y[1] = pitch_as_transported(y[1])
         if sink is not None:
             sink.clock(t_ns)
             sink.measurement(t_ns, y, sensors.covariance)
             sink.ground_truth(t_ns, x)
+            sink.sea_surface(t_ns, z_sea)
         if observer is None:
             xhat = x.copy()
             fault = None
@@ -116,7 +122,8 @@ def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
         xhat[3] = pitch_as_transported(xhat[3])
         if sink is not None:
             sink.state_estimate(t_ns, xhat)
-        res = controller.step(xhat, ref)
+        ref_k = ref if sc.depth_ref_rate <= 0 else np.array([sc.depth_reference(k * sc.Ts), ref[1]])
+        res = controller.step(xhat, ref_k)
         u = float(res.delta)
         if sink is not None:
             sink.elevator_cmd(t_ns, u)
@@ -125,6 +132,8 @@ def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
         if sink is not None:
             sink.wave_wrench(t_ns, plant.last_wave)
         log.x[k] = x
+        log.sea_surface[k] = z_sea
+        log.z_ref_used[k] = ref_k[0]
         log.y[k] = y
         log.xhat[k] = xhat
         log.delta_cmd[k] = u

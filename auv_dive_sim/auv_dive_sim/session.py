@@ -26,10 +26,8 @@ def write_json_atomic(path: str, obj) -> None:
 
 
 def rate_limit_of(sc: Scenario) -> float:
-    """The elevator rate limit (rad/s) the scenario's controller is held to."""
-    from auv_dive_mpc import TUNINGS
-
-    return float(TUNINGS[sc.tuning].rate_max_rad_s)
+    """The elevator rate limit (rad/s) the scenario's controller is held to (``--rate-max-deg-s``)."""
+    return float(sc.rate_max_rad_s)
 
 
 def run_inprocess(sc: Scenario, out: str, figures: bool = True) -> dict:

@@ -1,7 +1,7 @@
 """sim_node: the plant, waves and sensors as a ROS 2 node, and the graph's clock.
 
-Publishes /clock, /auv/measurement, /auv/ground_truth, /auv/wave_wrench,
-/auv/sim/diagnostics and (once, latched) the scenario's /auv/reference;
+Publishes /clock, /auv/measurement, /auv/ground_truth, /auv/sea_surface,
+/auv/wave_wrench, /auv/sim/diagnostics and (once, latched) the scenario's /auv/reference;
 subscribes /auv/elevator_cmd.  Plant and sensors come from
 ``runner.build_plant`` so a graph run and ``auv-dive simulate`` share them.
 
@@ -74,7 +74,7 @@ NODE_PARAMS = {
 }
 ROLES = ('observer', 'mpc', 'recorder')
 #: Topics whose per-step count the recorder must have before it stops.
-SIM_TOPICS = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH)
+SIM_TOPICS = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH, C.SEA_SURFACE)
 LOOP_TOPICS = (C.STATE_ESTIMATE, C.ELEVATOR_CMD, C.MPC_DIAGNOSTICS, C.OBSERVER_DIAGNOSTICS)
 
 
@@ -119,6 +119,7 @@ class SimNode(Node):
             C.MEASUREMENT: self.create_publisher(cv.PoseWithCovarianceStamped, C.MEASUREMENT, q(C.MEASUREMENT)),
             C.GROUND_TRUTH: self.create_publisher(cv.Odometry, C.GROUND_TRUTH, q(C.GROUND_TRUTH)),
             C.WAVE_WRENCH: self.create_publisher(cv.WrenchStamped, C.WAVE_WRENCH, q(C.WAVE_WRENCH)),
+            C.SEA_SURFACE: self.create_publisher(cv.PointStamped, C.SEA_SURFACE, q(C.SEA_SURFACE)),
             C.SIM_DIAGNOSTICS: self.create_publisher(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, q(C.SIM_DIAGNOSTICS)),
             C.REFERENCE: self.create_publisher(cv.PoseStamped, C.REFERENCE, q(C.REFERENCE)),
         }
@@ -248,6 +249,8 @@ class SimNode(Node):
             self.n_pub[C.MEASUREMENT] += 1
         self.pubs[C.GROUND_TRUTH].publish(cv.odometry_msg(t_ns, x))
         self.n_pub[C.GROUND_TRUTH] += 1
+        self.pubs[C.SEA_SURFACE].publish(cv.sea_surface_msg(t_ns, self.plant.sea_surface_z()))
+        self.n_pub[C.SEA_SURFACE] += 1
         return y_msg
 
     def _publish_wave(self, t_ns):
