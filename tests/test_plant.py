@@ -55,7 +55,7 @@ def test_remus_hydrostatics():
     c = RemusCoefficients()
     Minv = np.linalg.inv(c.M1()[:2, :2])
     light = make_plant("remus", B=308.0)      # 9 N positively buoyant
-    xdot, _ = light.rhs(0.0, np.zeros(4), 0.0)
+    xdot, _ = light.rhs(0.0, np.array([0.0, 0.0, 5.0, 0.0]), 0.0)   # deep: fully wet (issue 13)
     np.testing.assert_allclose(xdot[:2], Minv @ [c.W - 308.0, 0.0], rtol=1e-12)
     assert xdot[0] < 0                        # rises (z down)
     # restoring moment is -zg W sin(theta) without the small-angle approximation

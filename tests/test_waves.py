@@ -64,20 +64,23 @@ def test_inertia_load_decays_as_exp_minus_kz():
     assert i2 / i1 == pytest.approx(math.exp(-k * 4.0), rel=1e-9)
 
 
-def test_beam_sea_single_component_closed_form():
-    # beta = 90 deg: no Doppler, all strips in phase; Z = rho Cm A L alpha w^2 e^{-kz} cos(psi)
-    sea = SeaState(N=1, Cd=0.0, beta_deg=90.0, seed=5)
+@pytest.mark.parametrize("stretching", ["linear", "wheeler"])
+def test_beam_sea_single_component_closed_form(stretching):
+    # beta = 90 deg: no Doppler, all strips in phase; Z = rho Cm A L alpha w^2 e^{-k d} cos(psi)
+    # with d = 5 m (linear theory) or d = 5 m + eta, the depth below the local surface (Wheeler)
+    sea = SeaState(N=1, Cd=0.0, beta_deg=90.0, seed=5, stretching=stretching)
     wf = WaveField(sea, U=1.51)
     a, w, k, phi = wf.alpha[0], wf.omega[0], wf.k[0], wf.phases[0]
     for t in np.linspace(0.0, 10.0, 7):
         Z, M = wf.loads(t, AT_REST_5M)
-        expect = sea.rho * sea.Cm * AREA * L * a * w**2 * math.exp(-k * 5.0) * math.cos(w * t + phi)
+        d = 5.0 + (a * math.cos(w * t + phi) if stretching == "wheeler" else 0.0)
+        expect = sea.rho * sea.Cm * AREA * L * a * w**2 * math.exp(-k * d) * math.cos(w * t + phi)
         assert Z == pytest.approx(expect, rel=1e-9, abs=1e-12)
         assert abs(M) < 1e-12 * max(1.0, abs(Z))
 
 
 def test_quartering_sea_amplitude_uses_wave_frequency_phase_uses_encounter():
-    sea = SeaState(N=1, Cd=0.0, beta_deg=45.0, seed=7)
+    sea = SeaState(N=1, Cd=0.0, beta_deg=45.0, seed=7, stretching="linear")  # linear-theory closed form
     U = 1.51
     wf = WaveField(sea, U=U)
     a, w, k, phi = wf.alpha[0], wf.omega[0], wf.k[0], wf.phases[0]
@@ -102,7 +105,7 @@ def test_quartering_sea_amplitude_uses_wave_frequency_phase_uses_encounter():
 
 def test_drag_sign_and_calm_water_drag_removed():
     # Cm = 0, beam sea, vehicle at rest: f = 1/2 rho Cd D v|v|, v = body-z (down) particle velocity
-    sea = SeaState(N=1, Cm=0.0, beta_deg=90.0, seed=2)
+    sea = SeaState(N=1, Cm=0.0, beta_deg=90.0, seed=2, stretching="linear")  # linear-theory closed form
     wf = WaveField(sea)
     a, w, k, phi = wf.alpha[0], wf.omega[0], wf.k[0], wf.phases[0]
     t = 0.77
@@ -150,9 +153,11 @@ def test_zero_height_gives_zero_loads():
     np.testing.assert_array_equal(WaveField(SeaState(Hs=0.0)).elevation(np.arange(10.0)), np.zeros(10))
 
 
-def test_above_surface_is_bounded_and_load_grows_toward_surface():
+def test_above_surface_is_zero_and_load_grows_toward_surface():
     wf = WaveField(SeaState())
-    np.testing.assert_array_equal(wf.loads(3.0, [0, 0, -2.0, 0]), wf.loads(3.0, [0, 0, 0.0, 0]))
+    # 2 m above the mean surface every strip is out of the water (issue 13): no load
+    np.testing.assert_array_equal(wf.loads(3.0, [0.3, 0.1, -2.0, 0]), [0.0, 0.0])
+    assert np.all(np.isfinite(wf.loads(3.0, [0, 0, 0.0, 0])))
     t = np.arange(0.0, 30.0, 0.1)
     rms = [np.sqrt(np.mean([wf.loads(tt, [0, 0, z, 0])[0] ** 2 for tt in t])) for z in (1.0, 5.0, 10.0)]
     assert rms[0] > rms[1] > rms[2] > 0
