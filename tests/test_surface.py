@@ -265,6 +265,7 @@ def test_surface_metrics_on_a_made_up_log():
     s = m["surface"]
     assert s["min_depth_m"] == -0.3 and s["broach_events"] == 3
     assert s["time_broached_s"] == pytest.approx(1.6) and s["first_submerged_s"] == 1.0
+    assert s["time_broached_after_submerged_s"] == pytest.approx(0.6)
     assert m["depth"]["rms_after_30s_m"] == 0.0 and m["depth"]["max_abs_after_30s_m"] == 0.0
     z2 = z.copy()
     z2[t >= 30] = 5.0 + 0.1 * np.sin(t[t >= 30])

@@ -12,7 +12,8 @@ above the local free surface: the top of a hull strip, axis depth - D/2,
 above eta at that strip; ``surface.hull_clearance``), "broach_events"
 (runs of broached samples; a run starting at t = 0 counts), and
 "first_submerged_s" (first sample with the whole hull under the local
-surface, null if never).  The elevations at the strips are those of the
+surface, null if never) and "time_broached_after_submerged_s" (broached
+time from then on: a start at z = 0 is half out of the water by definition).  The elevations at the strips are those of the
 scenario's own sea (the wave field is deterministic given the scenario),
 zero in calm water.
 """
@@ -76,12 +77,14 @@ def surface_metrics(log) -> dict:
     sc = log.scenario
     t, z = log.t, log.x[:, 2]
     if not len(t):
-        return {"min_depth_m": None, "time_broached_s": None, "broach_events": None, "first_submerged_s": None}
+        return {"min_depth_m": None, "time_broached_s": None, "broach_events": None, "first_submerged_s": None,
+                "time_broached_after_submerged_s": None}
     b = surface_mask(log)
     events = int(b[0]) + int(np.sum(b[1:] & ~b[:-1]))
     under = np.nonzero(~b)[0]
     return {"min_depth_m": _f(np.min(z)), "time_broached_s": _f(np.sum(b) * sc.Ts),
-            "broach_events": events, "first_submerged_s": _f(t[under[0]]) if len(under) else None}
+            "broach_events": events, "first_submerged_s": _f(t[under[0]]) if len(under) else None,
+            "time_broached_after_submerged_s": _f(np.sum(b[under[0]:]) * sc.Ts) if len(under) else None}
 
 
 def compute_metrics(log, rate_max_rad_s: float | None = None) -> dict:
