@@ -44,6 +44,7 @@ def make_records(n=N_STEPS, seed=0):
             (k.MEASUREMENT, c.measurement_msg(t, y, R), {'t': t, 'y': y}),
             (k.GROUND_TRUTH, c.odometry_msg(t, x), {'t': t, 'x': x}),
             (k.WAVE_WRENCH, c.wave_wrench_msg(t, *w), {'t': t, 'w': w}),
+            (k.SEA_SURFACE, c.sea_surface_msg(t, -w[0] / 100), {'t': t}),
             (k.STATE_ESTIMATE, c.odometry_msg(t, xh, P), {'t': t, 'x': xh}),
             (k.ELEVATOR_CMD, c.elevator_msg(t, d), {'t': t, 'd': d}),
             (k.MPC_DIAGNOSTICS, c.diagnostics_msg(t, 'mpc', c.OK, 'ok',

@@ -5,7 +5,7 @@ rosbag2_bagfile_information:
     nanoseconds: 2990000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 2101
+  message_count: 2401
   topics_with_message_count:
     - topic_metadata:
         name: /clock
@@ -183,6 +183,28 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
       message_count: 300
+    - topic_metadata:
+        name: /auv/sea_surface
+        type: geometry_msgs/msg/PointStamped
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: keep_last
+            depth: 10
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897
+      message_count: 300
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -193,6 +215,6 @@ rosbag2_bagfile_information:
         nanoseconds_since_epoch: 0
       duration:
         nanoseconds: 2990000000
-      message_count: 2101
+      message_count: 2401
   custom_data: ~
   ros_distro: jazzy
