@@ -10,7 +10,8 @@ and /auv/mpc/diagnostics the solver figures of that step.
 
 The setpoint starts at the parameters (z_ref m, theta_ref_deg deg) and follows
 /auv/reference (latched, so a setpoint published before this node started is
-received too).
+received too); with ``depth_ref_rate`` > 0 the depth setpoint the controller
+sees is ramped from z0 toward it (``Scenario.depth_reference``).
 """
 from __future__ import annotations
 
@@ -42,11 +43,15 @@ class MpcNode(nc.AnsweringNode, Node):
         max_coast_ns = C.ns_from_seconds(max(0.0, nc.as_float('max_coast_s', p['max_coast_s'])))
         from auv_dive_mpc import make_controller
         # The same call as auv_dive_sim.runner.build_controller.
-        ctrl = make_controller(self.sc.controller, get_model(self.sc.plant, self.sc.Ts), tuning=self.sc.tuning)
+        sc = self.sc
+        ctrl = make_controller(sc.controller, get_model(sc.plant, sc.Ts), tuning=sc.tuning,
+                               **sc.actuator_overrides)
+        ramp = None if sc.depth_ref_rate <= 0 else (lambda k, zt: sc.depth_reference(k * sc.Ts, zt))
         self.session = MpcSession(
             ctrl, [self.sc.z_ref, np.deg2rad(self.sc.theta_ref_deg)], self.sc.Ts_ns,
             max_coast_ns=max_coast_ns, t_start=time.monotonic(),
-            join_wait=self.mode == 'lockstep' and self.expect_subscribers > 0)
+            join_wait=self.mode == 'lockstep' and self.expect_subscribers > 0,
+            reference_at=ramp)
         self.pub = self.create_publisher(cv.JointState, C.ELEVATOR_CMD, C.qos_profile(C.ELEVATOR_CMD))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.MPC_DIAGNOSTICS,
                                           C.qos_profile(C.MPC_DIAGNOSTICS))

@@ -67,9 +67,14 @@ class MpcSession:
     """Protocol of the MPC node around a controller (``make_controller``)."""
 
     def __init__(self, ctrl, ref, Ts_ns: int, *, max_coast_ns: int = 250_000_000,
-                 join_wait: bool = False, t_start: float = 0.0, join_wait_s: float = 2.0):
+                 join_wait: bool = False, t_start: float = 0.0, join_wait_s: float = 2.0,
+                 reference_at=None):
         self.ctrl = ctrl
         self.ref = np.asarray(ref, float)
+        # reference_at(k, z_target) -> the depth the controller sees at sample k (a
+        # ramped setpoint, Scenario.depth_reference at k Ts, as the in-process runner
+        # computes it); None: the setpoint itself
+        self.reference_at = reference_at
         self.Ts_ns = int(Ts_ns)
         self.max_coast_ns = int(max_coast_ns)
         # lockstep graph with expected subscribers: a restarted node waits for the sim's 'held'
@@ -120,7 +125,7 @@ class MpcSession:
             notes.append(f'estimate not corrected by a measurement for '
                          f'{seconds_from_ns(t_ns - self.coast_since):.3f} s (> max_coast_s): holding {res.delta:.6g} rad')
         else:
-            res, level = self._solve(np.asarray(xhat, float), faults, notes)
+            res, level = self._solve(t_ns, np.asarray(xhat, float), faults, notes)
         u = float(res.delta)
         values, status = controller_diag_values(res), str(res.status)
         self.answered[t_ns] = u
@@ -151,10 +156,15 @@ class MpcSession:
             faults.append(f'estimate_gap_{n}')
             notes.append(f'{n} sample(s) without an estimate before this one (the sim held the command)')
 
-    def _solve(self, xhat: np.ndarray, faults: list, notes: list):
+    def _reference(self, t_ns: int) -> np.ndarray:
+        if self.reference_at is None:
+            return self.ref
+        return np.array([self.reference_at(t_ns // self.Ts_ns, self.ref[0]), self.ref[1]])
+
+    def _solve(self, t_ns: int, xhat: np.ndarray, faults: list, notes: list):
         """(StepResult, level) of one controller step; a failing step holds the command."""
         try:
-            res = self.ctrl.step(xhat, self.ref)
+            res = self.ctrl.step(xhat, self._reference(t_ns))
             u = float(res.delta)
             if res.fallback == 'nonfinite-state':
                 faults.append('nonfinite_estimate')

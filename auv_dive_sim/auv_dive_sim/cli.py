@@ -14,7 +14,7 @@ import sys
 from auv_dive_msgs_py.errors import BadInput
 
 from auv_dive_msgs_py.model import PRESETS
-from auv_dive_msgs_py.scenario import CONTROLLERS, GAINS, OBSERVERS, TUNINGS, Scenario
+from auv_dive_msgs_py.scenario import CASES, CONTROLLERS, GAINS, OBSERVERS, TUNINGS, Scenario
 
 from .rundir import check_new_out as _check_out
 
@@ -35,7 +35,7 @@ def _print_json(obj) -> None:
 #: or a help text says more than the name.  Types and defaults always come from the Scenario
 #: dataclass; a field not listed here gets --field-name (or its ``metadata`` flag/help/choices).
 SCENARIO_FLAGS = {
-    "case": (None, "1 = no waves, 2 = waves", (1, 2)),
+    "case": (None, "1 = no waves, 2 = waves, 3 = waves starting at the reference depth", CASES),
     "observer": (None, None, OBSERVERS),
     "controller": (None, None, CONTROLLERS),
     "tuning": (None, None, TUNINGS),
@@ -51,6 +51,11 @@ SCENARIO_FLAGS = {
     "sigma_z": (None, "depth sensor noise std, m", None),
     "sigma_theta_deg": ("--sigma-theta", "pitch sensor noise std, deg", None),
     "observer_gain": (None, "auto = printed G with --tuning paper, synthesised otherwise", GAINS),
+    "z0": (None, "initial depth, m, in [-2, 100] (None: 0; case 3: the reference depth)", None),
+    "theta0_deg": (None, "initial pitch, deg, in [-45, 45]", None),
+    "rate_max_deg_s": (None, "elevator rate limit of plant and controller, deg/s, in [0.5, 60]", None),
+    "delta_max_deg": (None, "elevator angle limit of plant and controller, deg, in [1, 45]", None),
+    "depth_ref_rate": (None, "ramp the depth reference from z0 at this rate, m/s, in [0, 1] (0 = a step)", None),
 }
 
 
@@ -76,6 +81,9 @@ def scenario_flags(cls=Scenario) -> list:
         hlp = hlp or f.metadata.get("help") or f.name.replace("_", " ")
         choices = choices or f.metadata.get("choices")
         typ = hints.get(f.name, str)
+        args = [a for a in typing.get_args(typ) if a is not type(None)]
+        if typing.get_origin(typ) in (typing.Union, getattr(__import__("types"), "UnionType", None)) and len(args) == 1:
+            typ = args[0]              # Optional[X]: the flag takes an X, the default stays None
         typ = _bool if typ is bool else typ if typ in (int, float) else str
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         out.append((flag, f.name, typ, default, choices, hlp))

@@ -1,7 +1,7 @@
 """sim_node: the plant, waves and sensors as a ROS 2 node, and the graph's clock.
 
-Publishes /clock, /auv/measurement, /auv/ground_truth, /auv/wave_wrench,
-/auv/sim/diagnostics and (once, latched) the scenario's /auv/reference;
+Publishes /clock, /auv/measurement, /auv/ground_truth, /auv/sea_surface,
+/auv/wave_wrench, /auv/sim/diagnostics and (once, latched) the scenario's /auv/reference;
 subscribes /auv/elevator_cmd.  Plant and sensors come from
 ``runner.build_plant`` so a graph run and ``auv-dive simulate`` share them.
 The protocol below (sample index, commands by stamp, retries, holds, fault
@@ -103,6 +103,7 @@ class SimNode(Node):
             C.MEASUREMENT: self.create_publisher(cv.PoseWithCovarianceStamped, C.MEASUREMENT, q(C.MEASUREMENT)),
             C.GROUND_TRUTH: self.create_publisher(cv.Odometry, C.GROUND_TRUTH, q(C.GROUND_TRUTH)),
             C.WAVE_WRENCH: self.create_publisher(cv.WrenchStamped, C.WAVE_WRENCH, q(C.WAVE_WRENCH)),
+            C.SEA_SURFACE: self.create_publisher(cv.PointStamped, C.SEA_SURFACE, q(C.SEA_SURFACE)),
             C.SIM_DIAGNOSTICS: self.create_publisher(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, q(C.SIM_DIAGNOSTICS)),
             C.REFERENCE: self.create_publisher(cv.PoseStamped, C.REFERENCE, q(C.REFERENCE)),
         }
@@ -198,6 +199,7 @@ class SimNode(Node):
             y_msg = cv.measurement_msg(smp.t_ns, smp.y, self.session.sensors.covariance)
             self.pubs[C.MEASUREMENT].publish(y_msg)
         self.pubs[C.GROUND_TRUTH].publish(cv.odometry_msg(smp.t_ns, smp.x))
+        self.pubs[C.SEA_SURFACE].publish(cv.sea_surface_msg(smp.t_ns, smp.sea))
         return y_msg
 
     def _publish_wave(self, t_ns, w):

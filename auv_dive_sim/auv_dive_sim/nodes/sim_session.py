@@ -35,7 +35,7 @@ from ..faults import FaultSchedule, apply_measurement_fault
 OK, WARN, ERROR = 0, 1, 2
 ROLES = ('observer', 'mpc', 'recorder')
 #: Topics whose per-step count the recorder must have before it stops.
-SIM_TOPICS = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH)
+SIM_TOPICS = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH, C.SEA_SURFACE)
 LOOP_TOPICS = (C.STATE_ESTIMATE, C.ELEVATOR_CMD, C.MPC_DIAGNOSTICS, C.OBSERVER_DIAGNOSTICS)
 
 _FAULT_WHAT = {'nan-measurement': 'NaN depth and pitch', 'drop-measurement': 'nothing (dropped)',
@@ -62,6 +62,7 @@ class Sample:
     x: np.ndarray
     y: Optional[np.ndarray]
     diags: List[Diag] = field(default_factory=list)
+    sea: float = 0.0      # free-surface z over the CB at t_k (/auv/sea_surface)
 
 
 @dataclass
@@ -170,8 +171,10 @@ class SimSession:
         y = self.sensors.measure(x)
         smp = Sample(self.k, t_ns, x, None)
         smp.y = self._faulted_y(t_ns, y, smp.diags)
+        smp.sea = float(self.plant.sea_surface_z())
         self.n_pub[C.CLOCK] += 1
         self.n_pub[C.GROUND_TRUTH] += 1
+        self.n_pub[C.SEA_SURFACE] += 1
         if smp.y is not None:
             self.n_pub[C.MEASUREMENT] += 1
         self._y_sent = smp.y is not None
