@@ -113,9 +113,12 @@ def _summary(metrics: dict) -> str:
 def cmd_simulate(args) -> int:
     sc = _scenario(args)
     out = _check_out(args.out)
+    from .progress import sim_progress
     from .session import run_inprocess
 
-    metrics = run_inprocess(sc, out, figures=not args.no_figures)
+    with sim_progress(sc, enabled=not args.quiet) as bar:
+        metrics = run_inprocess(sc, out, figures=not args.no_figures, progress=lambda k, K: bar.update(k))
+        bar.done = sc.steps
     if not args.quiet:
         print(f"wrote {out}: {_summary(metrics)}")
     return 0
@@ -196,6 +199,35 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .campaign import SweepSpec, load_spec_file
+    from .campaign.run import run_sweep
+    from .progress import Progress
+
+    base, opts = load_spec_file(args.spec) if args.spec else (None, {})
+    spec = SweepSpec.from_flags(vary=args.vary, seeds=args.seeds, sets=args.set, base=base)
+    out = args.out or opts.get("out")
+    if not out:
+        raise BadInput("sweep needs --out DIR (or out: in the --spec file)")
+    workers = args.workers if args.workers is not None else opts.get("workers")
+    engine = args.engine or opts.get("engine", "local")
+    bar = Progress(1, "sweep", "runs", rate_unit="runs/s", enabled=not args.quiet)
+    try:
+        table = run_sweep(spec, out, workers=workers, engine=engine,
+                          ray_address=args.ray_address or opts.get("ray_address"),
+                          record=args.record or bool(opts.get("record")), progress=bar,
+                          figures=not args.no_figures)
+    except KeyboardInterrupt:
+        print(f"auv-dive: interrupted; the finished runs are kept in {os.path.abspath(out)} "
+              "(run the same command again to resume)", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        n_ok = len(table.ok)
+        print(f"wrote {os.path.abspath(out)}: {len(table)} runs ({n_ok} ok, {len(table) - n_ok} error), "
+              "results.csv, summary.md")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import bench_table_markdown, run_bench
 
@@ -264,6 +296,26 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--timeout", type=float, default=None, help="wall-clock limit for a re-run, s")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=cmd_replay)
+    sw = sub.add_parser("sweep", help="many in-process runs: --vary lists x --seeds, one results table")
+    sw.add_argument("--out", default=None, help="sweep directory (results.csv, summary.md/json, figures/); "
+                                                "the same command on the same DIR resumes")
+    sw.add_argument("--vary", action="append", default=[], metavar="FIELD=V1,V2,...",
+                    help="a scenario field and its values (repeatable; cartesian product); "
+                         "fields by name or flag (hs, beta, depth-ref, observer, ...)")
+    sw.add_argument("--seeds", default=None, help="seeds: 0-99, 0,3,7 or 0-4,10 (default: the one seed, 0)")
+    sw.add_argument("--set", action="append", default=[], metavar="FIELD=V",
+                    help="a scenario field fixed for every run (repeatable), e.g. duration=30")
+    sw.add_argument("--workers", type=int, default=None, help="parallel runs (default: all cores)")
+    sw.add_argument("--engine", default=None, help="local|ray (default local: a process pool)")
+    sw.add_argument("--ray-address", default=None, dest="ray_address",
+                    help="Ray cluster address for --engine ray (default: start a local Ray)")
+    sw.add_argument("--record", action="store_true", help="keep DIR/runs/<id>/bag and metrics.json per run")
+    sw.add_argument("--spec", default=None, help="YAML spec file: vary, seeds, set, workers, engine, ... "
+                                                 "(flags override it)")
+    sw.add_argument("--no-figures", action="store_true")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(func=cmd_sweep)
+
     b = sub.add_parser("bench", help="timing benchmark of estimator, controller, loop and graph")
     b.add_argument("--json", action="store_true")
     b.add_argument("--quick", action="store_true", help="short version (under a minute)")

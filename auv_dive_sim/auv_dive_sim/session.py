@@ -32,10 +32,17 @@ def rate_limit_of(sc: Scenario) -> float:
     return float(TUNINGS[sc.tuning].rate_max_rad_s)
 
 
-def run_inprocess(sc: Scenario, out: str, figures: bool = True) -> dict:
+def simulate_metrics(sc: Scenario, sink=None, progress=None):
+    """(RunLog, metrics.json dict) of the in-process closed loop: the one path of simulate and sweep."""
+    from .runner import simulate
+
+    log = simulate(sc, sink=sink, progress=progress)
+    return log, compute_metrics(log, rate_max_rad_s=rate_limit_of(sc))
+
+
+def run_inprocess(sc: Scenario, out: str, figures: bool = True, progress=None) -> dict:
     """`auv-dive simulate`: closed loop in process, recorded to out/bag like a graph run."""
     from .bagio import BagSink
-    from .runner import simulate
 
     os.makedirs(out, exist_ok=True)
     # The bag is written in a hidden staging directory (keeping its name, which
@@ -46,10 +53,9 @@ def run_inprocess(sc: Scenario, out: str, figures: bool = True) -> dict:
     os.makedirs(staging)
     tmp_bag = os.path.join(staging, "bag")
     with BagSink(tmp_bag, sc) as sink:
-        log = simulate(sc, sink=sink)
+        log, metrics = simulate_metrics(sc, sink=sink, progress=progress)
     os.replace(tmp_bag, os.path.join(out, "bag"))
     os.rmdir(staging)
-    metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(sc))
     write_json_atomic(os.path.join(out, "metrics.json"), metrics)
     if figures:
         from .figures import plot_run
