@@ -714,11 +714,15 @@ def _bench_profiles(log, sc, model, ref, plan) -> dict:
 
 
 # --------------------------------------------------------------------- main
-def run_bench(quick: bool = False, out_dir: str | None = None) -> dict:
+BENCH_SECTIONS = 9   # the lap() calls of run_bench, for its progress callback
+
+
+def run_bench(quick: bool = False, out_dir: str | None = None, progress=None) -> dict:
     """Run the benchmark; return the result dict (JSON-ready).
 
     quick: small sizes (< 60 s, for the smoke test); out_dir: if given, write
-    bench.json, bench.md and figures/bench_*.png there.
+    bench.json, bench.md and figures/bench_*.png there; progress: called
+    ``progress(done, total, section)`` after each section.
     """
     from threadpoolctl import threadpool_limits
 
@@ -743,6 +747,8 @@ def run_bench(quick: bool = False, out_dir: str | None = None) -> dict:
         now = time.perf_counter()
         sections[name] = round(now - mark[0], 2)
         mark[0] = now
+        if progress is not None:
+            progress(len(sections), max(BENCH_SECTIONS, len(sections)), name)
     with threadpool_limits(limits=1):
         # Import everything first so every BLAS that will be loaded is pinned and listed.
         import scipy.linalg  # noqa: F401

@@ -178,7 +178,11 @@ def cmd_replay(args) -> int:
     if args.rerun not in RERUN_MODES:
         raise BadInput(f"unknown --rerun {args.rerun!r} (choose from {', '.join(RERUN_MODES)})")
     out = _check_out(args.out) if args.out and args.rerun != "none" else args.out
-    res = run_replay(args.bag, args.rerun, out=out, rate=args.rate, timeout_s=args.timeout, delay_s=args.delay)
+    from .progress import StepCallback
+
+    with StepCallback("replay", "steps", rate_unit="steps/s", enabled=not args.quiet) as bar:
+        res = run_replay(args.bag, args.rerun, out=out, rate=args.rate, timeout_s=args.timeout, delay_s=args.delay,
+                         progress=bar)
     if args.quiet:
         return 0
     if args.rerun == "none":
@@ -231,7 +235,17 @@ def cmd_sweep(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import bench_table_markdown, run_bench
 
-    result = run_bench(quick=args.quick, out_dir=args.out)
+    from .progress import Progress
+
+    last = [""]
+    bar = Progress(1, "bench", "sections", fmt=lambda d, t: f"{d:g}/{t:g} sections, last {last[0] or '-'}")
+
+    def progress(done, total, name):
+        bar.total, last[0] = float(total), name
+        bar.update(done)
+
+    result = run_bench(quick=args.quick, out_dir=args.out, progress=progress)
+    bar.close()
     if args.json:
         _print_json(result)
     else:

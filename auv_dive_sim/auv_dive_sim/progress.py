@@ -77,8 +77,10 @@ class Progress:
     def update(self, done: float, force: bool = False) -> None:
         if not self.enabled or self._closed:
             return
-        self.done = float(done)
         now = self.clock()
+        if float(done) <= self.start and self.done <= self.start:
+            self.t0 = now   # nothing done yet (set-up): the rate counts from the start of the work
+        self.done = float(done)
         if self.tty:
             if force or self._last_draw is None or now - self._last_draw >= self.tty_interval_s:
                 text = self.line()
@@ -124,3 +126,30 @@ def sim_progress(sc, label: str = "simulate", **kw) -> Progress:
     Ts = float(sc.Ts)
     return Progress(sc.steps, label, "steps", rate_unit="steps/s",
                     fmt=lambda d, t: f"sim {d * Ts:.1f}/{t * Ts:.1f} s", **kw)
+
+
+class StepCallback:
+    """A ``progress(i, n)`` callback (runner, replay) drawing a Progress made at the first call.
+
+    For sources that only learn the total when they start; ``close()`` ends the line.
+    """
+
+    def __init__(self, label: str, unit: str = "steps", enabled: bool = True, **kw):
+        self.label, self.unit, self.enabled, self.kw = label, unit, enabled, kw
+        self.bar = None
+
+    def __call__(self, i, n):
+        if self.bar is None:
+            self.bar = Progress(n, self.label, self.unit, enabled=self.enabled, **self.kw)
+        self.bar.update(i)
+
+    def close(self, done_all: bool = True):
+        if self.bar is not None:
+            self.bar.close(self.bar.total if done_all else None)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, *exc):
+        self.close(done_all=exc_type is None)
+        return False
