@@ -320,3 +320,20 @@ def test_progress_plain_lines_are_few_and_tty_redraws():
     bar.close(10)
     text = buf.getvalue()
     assert text.count("\r") == 11 and text.endswith("\n") and text.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_record_keeps_a_bag_per_run(tmp_path):
+    out = tmp_path / "s"
+    run_cli("sweep", "--out", out, "--seeds", "3", "--set", "duration=1", "--workers", "1", "--record",
+            "--no-figures", check=True)
+    (row,) = _rows(out)
+    run = out / "runs" / "00000"
+    assert row["run_dir"] == os.path.join("runs", "00000")
+    assert os.path.isfile(run / "bag" / "metadata.yaml") and any(n.endswith(".mcap") for n in os.listdir(run / "bag"))
+    from auv_dive_sim.campaign.table import flatten
+
+    with open(run / "metrics.json") as f:
+        m = flatten(json.load(f))
+    assert row["pitch.max_abs_deg"] == str(m["pitch.max_abs_deg"]) and row["solve_time_us.median"] == str(
+        m["solve_time_us.median"])   # the same run, not a second one
