@@ -45,7 +45,7 @@ def run_task(task: dict) -> dict:
 
     from .. import session
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     row = {"id": task["id"], "status": "ok", "error": "", "metrics": None}
     try:
         sc = Scenario(**task["kwargs"])
@@ -60,6 +60,7 @@ def run_task(task: dict) -> dict:
         row["status"] = "error"
         row["error"] = _error_text(e)
     row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0   # this process's CPU: the run's cost whatever the load
     return row
 
 

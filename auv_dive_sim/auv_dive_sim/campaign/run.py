@@ -51,7 +51,7 @@ def _scenario_columns(kwargs: dict) -> dict:
 def make_row(result: dict, kwargs: dict) -> dict:
     scen = _scenario_columns(kwargs)
     row = {"id": result["id"], "status": result["status"], "error": result.get("error") or "",
-           "wall_s": result.get("wall_s"), **scen}
+           "wall_s": result.get("wall_s"), "cpu_s": result.get("cpu_s"), **scen}
     if result.get("metrics"):
         row.update(metric_columns(result["metrics"], scen))
     if result.get("run_dir"):

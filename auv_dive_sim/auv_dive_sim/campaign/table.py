@@ -1,6 +1,6 @@
 """The results table of a sweep: one row (a flat dict) per run, written as CSV.
 
-Columns: id, status ("ok" | "error"), error, wall_s, every Scenario field
+Columns: id, status ("ok" | "error"), error, wall_s, cpu_s, every Scenario field
 (bare name, e.g. ``Hs``), then every figure of metrics.json flattened with
 dot keys (``depth.overshoot_m``). metrics.json's echo of the scenario
 (case, observer, ..., seed) is not repeated: those are the scenario columns.
@@ -13,7 +13,7 @@ import json
 
 from auv_dive_msgs_py.scenario import Scenario
 
-HEAD = ("id", "status", "error", "wall_s")
+HEAD = ("id", "status", "error", "wall_s", "cpu_s")
 
 
 def flatten(d: dict, prefix: str = "") -> dict:
