@@ -45,7 +45,7 @@ def test_the_package_exports_simulate_plant_and_scenario():
     import auv_dive_sim
     from auv_dive_sim import Plant, RunLog, Scenario, simulate
 
-    assert set(auv_dive_sim.__all__) == {"simulate", "RunLog", "Plant", "Scenario"}
+    assert set(auv_dive_sim.__all__) == {"simulate", "sweep", "RunLog", "Plant", "Scenario"}
     assert callable(simulate) and RunLog.__name__ == "RunLog" and Scenario().case == 2
     assert isinstance(UserDiver(), Plant)
 

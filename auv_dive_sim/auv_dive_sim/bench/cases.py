@@ -481,24 +481,31 @@ def _bench_profiles(log, sc, model, ref, plan) -> dict:
 
 
 # --------------------------------------------------------------------- main
-class _Laps:
-    """Wall seconds per bench section."""
+BENCH_SECTIONS = 9   # the lap() calls of _measure, for the progress callback
 
-    def __init__(self):
+
+class _Laps:
+    """Wall seconds per bench section; ``progress(done, total, name)`` after each."""
+
+    def __init__(self, progress=None):
         self.sections: dict = {}
         self._mark = time.perf_counter()
+        self.progress = progress
 
     def __call__(self, name: str) -> None:
         now = time.perf_counter()
         self.sections[name] = round(now - self._mark, 2)
         self._mark = now
+        if self.progress is not None:
+            self.progress(len(self.sections), max(BENCH_SECTIONS, len(self.sections)), name)
 
 
-def run_bench(quick: bool = False, out_dir: str | None = None) -> dict:
+def run_bench(quick: bool = False, out_dir: str | None = None, progress=None) -> dict:
     """Run the benchmark; return the result dict (JSON-ready).
 
     quick: small sizes (< 60 s, for the smoke test); out_dir: if given, write
-    bench.json, bench.md and figures/bench_*.png there.
+    bench.json, bench.md and figures/bench_*.png there; progress: called
+    ``progress(done, total, section)`` after each section.
     """
     from threadpoolctl import threadpool_limits
 
@@ -511,7 +518,7 @@ def run_bench(quick: bool = False, out_dir: str | None = None) -> dict:
         out_dir = check_out_dir(out_dir)
         check_out_dir(os.path.join(out_dir, "figures"))
     result: dict = {"schema": SCHEMA, "quick": bool(quick), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    lap = _Laps()
+    lap = _Laps(progress)
     with threadpool_limits(limits=1):
         # Import everything first so every BLAS that will be loaded is pinned and listed.
         import scipy.linalg  # noqa: F401
