@@ -91,7 +91,22 @@ class ControllerBase:
         self.qvec = q
         self.cons = ConstraintBuilder(Np, config.Nu, self.du_max, self.u_min, self.u_max, bounds,
                                       config.move_block)
+        self.disturbance = None    # a disturbance.DisturbanceHook (attach_load_model)
         self.reset()
+
+    def attach_load_model(self, load) -> None:
+        """Use the observer's load estimate (``set_disturbance``) as configured by
+        ``offset_free`` / ``disturbance_forecast`` (disturbance.py)."""
+        from .disturbance import DisturbanceHook
+
+        c = self.config
+        self.disturbance = DisturbanceHook(self.model, self.pmodel, load, c.Np, bias=c.offset_free,
+                                           forecast=c.disturbance_forecast)
+
+    def set_disturbance(self, d) -> None:
+        """The load states d^(k) for the next step (None: no estimate this sample)."""
+        if self.disturbance is not None:
+            self.disturbance.set(d)
 
     def reset(self) -> None:
         """Forget the past: u(k-1) = 0 (E14), cold multipliers, no disturbance estimate."""
@@ -184,8 +199,17 @@ class MpcNmol(ControllerBase):
             if w is not None:
                 c = c + w
         use_c = cfg.linearisation == "affine" or cfg.disturbance_ff
+        v = None
+        hook = self.disturbance
+        if hook is not None and hook.active:      # the load estimate (disturbance.py)
+            cb = hook.bias_term()
+            if cb is not None:
+                c = (c if use_c else np.zeros(4)) + cb
+                use_c = True
+            v = hook.output_response(self._Abar, self._C)
+            ref = hook.reference(ref)
         pred = prediction_matrices(self._Abar, self._B, self._C, cfg.Np, cfg.Nu, c if use_c else None,
-                                  cfg.move_block)
+                                  cfg.move_block, v)
         free = pred.Psi @ xhat + pred.Gamma * self.u_prev + pred.offset
         e = free - np.tile(ref, cfg.Np)
         QT = self.qvec[:, None] * pred.Theta

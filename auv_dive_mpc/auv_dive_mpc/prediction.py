@@ -53,7 +53,8 @@ def output_powers(Abar: np.ndarray, C: np.ndarray, n: int) -> np.ndarray:
 
 
 def prediction_matrices(Abar: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int, Nu: int,
-                        c: np.ndarray | None = None, block: int = 1) -> Prediction:
+                        c: np.ndarray | None = None, block: int = 1,
+                        known: np.ndarray | None = None) -> Prediction:
     """Psi, Gamma, Theta of eq. (51) and the free response to c, for any Np >= Nu block.
 
     ``block`` = 1 is eq. (51): decision j is the input increment at prediction
@@ -87,6 +88,8 @@ def prediction_matrices(Abar: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int,
         offset = np.zeros(Np * p)
     else:
         offset = np.cumsum(P[:Np] @ c, axis=0).reshape(Np * p)
+    if known is not None:   # output response to a known input sequence (disturbance.py)
+        offset = offset + known
     return Prediction(Psi=Psi, Gamma=Gamma, Theta=Theta, offset=offset)
 
 

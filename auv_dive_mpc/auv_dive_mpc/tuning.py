@@ -39,6 +39,10 @@ class MpcConfig:
     theta_min_rad, theta_max_rad    pitch bounds; z_min, z_max optional depth bounds
     linearisation  "printed" (eq. 40) or "affine" (Taylor, E4)
     disturbance_ff feed forward the one-step model error of eq. (46) (E7)
+    offset_free  use the observer's bias estimate: constant load in the prediction
+                 and the steady-state target (disturbance.py)
+    disturbance_forecast  use the observer's oscillator states: the load
+                 forecast over the horizon as a known input (disturbance.py)
     qp_solver    "hildreth" (eq. 64-69) or "daqp" (exact active set)
     hildreth_max_iter, hildreth_tol   iteration cap and relative stopping tolerance
     hildreth_polish  solve eq. (62)-(63) on the active set Hildreth has found and
@@ -61,6 +65,8 @@ class MpcConfig:
     z_max: float | None = None
     linearisation: str = "printed"
     disturbance_ff: bool = False
+    offset_free: bool = False
+    disturbance_forecast: bool = False
     qp_solver: str = "hildreth"
     hildreth_max_iter: int = 500
     hildreth_tol: float = 1e-10
@@ -107,7 +113,7 @@ class MpcConfig:
             raise BadInput(f"linearisation must be one of {', '.join(LINEARISATIONS)}, got {self.linearisation!r}")
         if self.qp_solver not in QP_SOLVERS:
             raise BadInput(f"qp_solver must be one of {', '.join(QP_SOLVERS)}, got {self.qp_solver!r}")
-        for name in ("disturbance_ff", "hildreth_polish"):
+        for name in ("disturbance_ff", "hildreth_polish", "offset_free", "disturbance_forecast"):
             if not isinstance(getattr(self, name), bool):
                 raise BadInput(f"{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -137,9 +143,12 @@ PAPER = MpcConfig()
 #: the active-set polish.  Case 1, true state: settles in 23.5 s (paper plant)
 #: and 23.8 s (remus plant).  move_block = 10 settles faster (14.9 s / 20.3 s)
 #: but lost the remus plant in waves with seed 1; 15 survived seeds 0-2.
+#: offset_free: the observer's bias estimate enters the prediction and the
+#: steady-state target (issue 17; disturbance.py); without an estimate (e.g.
+#: the FOO, or a bare controller) the controller is the one above.
 DEFAULT = MpcConfig(Np=60, Nu=2, move_block=15, Tp=0.1, q_depth=0.1, q_pitch=1.0, r=10.0,
                     linearisation="affine", disturbance_ff=False, qp_solver="hildreth",
-                    hildreth_max_iter=1000, hildreth_polish=True)
+                    hildreth_max_iter=1000, hildreth_polish=True, offset_free=True)
 
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT}
 

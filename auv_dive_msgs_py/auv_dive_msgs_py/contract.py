@@ -28,6 +28,8 @@ ELEVATOR_CMD = '/auv/elevator_cmd'
 GROUND_TRUTH = '/auv/ground_truth'
 WAVE_WRENCH = '/auv/wave_wrench'
 REFERENCE = '/auv/reference'
+WAVE_ESTIMATE = '/auv/wave_estimate'
+DISTURBANCE_STATE = '/auv/disturbance_state'
 MPC_DIAGNOSTICS = '/auv/mpc/diagnostics'
 OBSERVER_DIAGNOSTICS = '/auv/observer/diagnostics'
 SIM_DIAGNOSTICS = '/auv/sim/diagnostics'
@@ -89,6 +91,11 @@ TOPICS: Dict[str, TopicSpec] = {t.name: t for t in (
               LOCKSTEP_QOS, 'true state'),
     TopicSpec(WAVE_WRENCH, 'geometry_msgs/msg/WrenchStamped', 'sim', ('recorder',),
               LOCKSTEP_QOS, 'force.z = Z_wave, torque.y = M_wave'),
+    TopicSpec(WAVE_ESTIMATE, 'geometry_msgs/msg/WrenchStamped', 'observer', ('recorder',),
+              LOCKSTEP_QOS, 'estimated force.z = Z_wave, torque.y = M_wave (observers with a load model)'),
+    TopicSpec(DISTURBANCE_STATE, 'sensor_msgs/msg/JointState', 'observer', ('mpc', 'recorder'),
+              LOCKSTEP_QOS, "the observer's load states d: name = LoadModel.names (Z_wave, Z_wave_rate, "
+              "M_wave, M_wave_rate, Z_bias, M_bias), position = value; stamp = the estimate's"),
     TopicSpec(REFERENCE, 'geometry_msgs/msg/PoseStamped', 'user', ('mpc', 'recorder'),
               LATCHED_QOS, 'depth and pitch setpoint, changeable at run time'),
     TopicSpec(MPC_DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', 'mpc', ('recorder',),

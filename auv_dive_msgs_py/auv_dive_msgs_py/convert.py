@@ -259,6 +259,25 @@ def elevator_to_delta(msg) -> Tuple[int, float]:
 
 
 # --- /auv/wave_wrench ----------------------------------------------------------
+def disturbance_msg(t_ns: int, names, d) -> JointState:
+    """Load states d (loadmodel.LoadModel.names order) -> JointState(name=names, position=d)."""
+    m = JointState()
+    m.header.stamp = stamp_msg(t_ns)
+    m.name = [str(n) for n in names]
+    m.position = [float(v) for v in d]
+    return m
+
+
+def disturbance_to_d(msg, names) -> Tuple[int, np.ndarray]:
+    """JointState -> (t_ns, d in the order of ``names``); BadInput if one is missing."""
+    have = list(msg.name)
+    pos = list(msg.position)
+    try:
+        return header_ns(msg), np.array([pos[have.index(n)] for n in names], float)
+    except (ValueError, IndexError):
+        raise BadInput(f'disturbance state needs {list(names)}, got {have}') from None
+
+
 def wave_wrench_msg(t_ns: int, Z: float, M: float,
                     frame_id: str = BODY_FRAME) -> WrenchStamped:
     """Wave load w = [Z_wave (N), M_wave (N m)] (eq. 7) -> WrenchStamped (body frame)."""

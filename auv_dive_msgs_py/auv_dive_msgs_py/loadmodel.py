@@ -175,6 +175,9 @@ class LoadModel:
     oscillators: tuple = ()
     bias: bool = True
     bias_rw: tuple = (BIAS_RW_Z, BIAS_RW_M)
+    #: std of the wave load this model does not carry (bias only: the design sea's
+    #: load, as white process noise on w, q; see kf_wave.process_covariance)
+    unmodelled_std: tuple = (0.0, 0.0)
     Ad: np.ndarray = field(init=False, repr=False)
     Qd: np.ndarray = field(init=False, repr=False)
     Cw: np.ndarray = field(init=False, repr=False)
@@ -238,7 +241,7 @@ class LoadModel:
         return np.asarray(d, float)[self.bias_slice] if self.bias else np.zeros(2)
 
     def resampled(self, Ts: float) -> "LoadModel":
-        return LoadModel(Ts, self.oscillators, self.bias, self.bias_rw)
+        return LoadModel(Ts, self.oscillators, self.bias, self.bias_rw, self.unmodelled_std)
 
     def to_json(self) -> dict:
         return {"Ts": self.Ts, "bias": self.bias, "bias_rw": list(self.bias_rw),
@@ -247,13 +250,16 @@ class LoadModel:
 
 
 def make_load_model(Ts: float, *, waves: bool, bias: bool, Hs: float = 0.88, beta_deg: float = 45.0,
-                    U: float = 1.51, depth: float = 5.0, hull: RemusCoefficients | None = None) -> LoadModel:
+                    U: float = 1.51, depth: float = 5.0, hull: RemusCoefficients | None = None,
+                    bias_rw_z: float = BIAS_RW_Z) -> LoadModel:
     """The load model of a run: oscillators from the design sea state at the
     reference depth (``identify_oscillators``) and/or the bias."""
-    osc = identify_oscillators(Hs, beta_deg, U, depth, hull) if waves else ()
-    if waves and not all(o.sigma > 0 for o in osc):
+    ident = identify_oscillators(Hs, beta_deg, U, depth, hull)
+    if waves and not all(o.sigma > 0 for o in ident):
         raise BadInput(f"no wave load to model at Hs = {Hs!r} m (the wave load model needs Hs > 0)")
-    return LoadModel(Ts, tuple(osc), bias)
+    osc = ident if waves else ()
+    unmodelled = (0.0, 0.0) if waves else (ident[0].sigma, ident[1].sigma)
+    return LoadModel(Ts, tuple(osc), bias, (bias_rw_z, bias_rw_z * BIAS_RW_M / BIAS_RW_Z), unmodelled)
 
 
 class AugmentedModel:
@@ -318,3 +324,23 @@ def offset_free_rank(base) -> tuple[int, int]:
     M = np.block([[base.A - np.eye(n), base.D], [base.C, np.zeros((base.C.shape[0], 2))]])
     s = np.linalg.svd(M, compute_uv=False)
     return int(np.sum(s > 1e-9 * s[0])), n + 2
+
+
+def load_model_for(sc) -> LoadModel | None:
+    """The load model of a scenario's observer/controller pair, or None.
+
+    Oscillators for the load observers (kf-wave, nroo-wave), designed for the
+    scenario's sea parameters (Hs, beta: the design sea state, also in calm
+    water) at the reference depth; the bias when the scenario is offset-free.
+    """
+    from .model import get_model
+    from .scenario import LOAD_OBSERVERS
+
+    waves = sc.observer in LOAD_OBSERVERS
+    bias = sc.offset_free_on
+    if not (waves or bias):
+        return None
+    U = get_model(sc.plant, sc.Ts).U
+    Hs = sc.Hs if sc.Hs > 0 else 0.88
+    return make_load_model(sc.Ts, waves=waves, bias=bias, Hs=Hs, beta_deg=sc.beta_deg, U=U,
+                           depth=max(sc.z_ref, 0.0))

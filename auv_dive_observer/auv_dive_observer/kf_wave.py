@@ -17,7 +17,9 @@ Stated covariances (per Ts = 10 ms step):
   bias random walk (``loadmodel``);
 * Q on w, q: (2e-4 m/s)^2 and (1e-4 rad/s)^2, the design model's one-step
   error seen on the remus plant (Euler vs RK4, E1), and on z, theta
-  (1e-5 m)^2, (1e-5 rad)^2;
+  (1e-5 m)^2, (1e-5 rad)^2; a model without oscillators (the bias-only NROO)
+  adds the design sea's load as white noise through D (sigma_Z, sigma_M of
+  ``loadmodel.identify_oscillators``), so its bias does not chase the waves;
 * R = diag(max(sigma_z, 1 mm)^2, max(sigma_theta, 0.01 deg)^2): the sensor
   noise of the scenario, floored at a depth-sensor and inclinometer resolution
   so that the noise-free case is not a dead-beat filter.
@@ -45,6 +47,10 @@ def process_covariance(aug: AugmentedModel) -> np.ndarray:
     Q = np.zeros((aug.n, aug.n))
     Q[aug.ib, aug.ib] = np.square(Q_BASE_STD)
     Q[np.ix_(aug.idd, aug.idd)] = aug.load_model.Qd
+    # a load the model does not carry (the waves, for a bias-only model) is white
+    # process noise through D: Ts M1^-1 diag(sigma^2) M1^-T on w, q
+    Dq = aug.base.D[:2, :2] @ np.diag(np.square(aug.load_model.unmodelled_std)) @ aug.base.D[:2, :2].T
+    Q[np.ix_(aug.ib[:2], aug.ib[:2])] += Dq
     return Q
 
 

@@ -19,7 +19,7 @@ from auv_dive_msgs_py.scenario import Scenario
 
 #: The topics an in-process run records (the graph records the same).
 RECORDED = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.STATE_ESTIMATE, C.ELEVATOR_CMD,
-            C.WAVE_WRENCH, C.REFERENCE, C.MPC_DIAGNOSTICS)
+            C.WAVE_WRENCH, C.REFERENCE, C.MPC_DIAGNOSTICS, C.WAVE_ESTIMATE, C.DISTURBANCE_STATE)
 #: Metadata record holding the scenario of the run, so `report` knows what ran.
 SCENARIO_RECORD = "auv_dive_scenario"
 
@@ -61,6 +61,12 @@ class BagSink:
 
     def wave_wrench(self, t_ns, w):
         self._put(C.WAVE_WRENCH, self._cv.wave_wrench_msg(t_ns, float(w[0]), float(w[1])), t_ns)
+
+    def wave_estimate(self, t_ns, w):
+        self._put(C.WAVE_ESTIMATE, self._cv.wave_wrench_msg(t_ns, float(w[0]), float(w[1])), t_ns)
+
+    def disturbance_state(self, t_ns, names, d):
+        self._put(C.DISTURBANCE_STATE, self._cv.disturbance_msg(t_ns, names, d), t_ns)
 
     def reference(self, t_ns, ref):
         self._put(C.REFERENCE, self._cv.reference_msg(t_ns, float(ref[0]), float(ref[1])), t_ns)
@@ -168,7 +174,7 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
                 t_ns, v = cv.header_ns(msg), np.array([msg.pose.pose.position.z, np.nan])
         elif topic == C.ELEVATOR_CMD:
             t_ns, v = cv.elevator_to_delta(msg)
-        elif topic == C.WAVE_WRENCH:
+        elif topic == C.WAVE_WRENCH or topic == C.WAVE_ESTIMATE:
             t_ns, v = cv.wave_wrench_to_w(msg)
         elif topic == C.MPC_DIAGNOSTICS:
             t_ns = cv.header_ns(msg)
@@ -199,6 +205,9 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
     cmd = np.array([rows[C.ELEVATOR_CMD][k] for k in ks], float)
     y = np.array([rows[C.MEASUREMENT].get(k, x[i, 2:]) for i, k in enumerate(ks)])
     wave = np.array([rows[C.WAVE_WRENCH].get(k, (0.0, 0.0)) for k in ks], float)
+    wave_hat = None
+    if rows[C.WAVE_ESTIMATE]:
+        wave_hat = np.array([rows[C.WAVE_ESTIMATE].get(k, (np.nan, np.nan)) for k in ks], float)
     diags = [rows[C.MPC_DIAGNOSTICS].get(k, {}) for k in ks]
     values = [d.get("values", d) if isinstance(d, dict) else {} for d in diags]
     # The applied angle is the plant's rate-limited response to the commands.
@@ -206,7 +215,7 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
     truncated = bool(summary.get("truncated")) or (from_bag and K < scenario.steps)
     log = RunLog(
         scenario=scenario, t=np.array(ks) * scenario.Ts, x=x, y=y, xhat=xhat, delta_cmd=cmd,
-        delta=delta, wave=wave,
+        delta=delta, wave=wave, wave_hat=wave_hat,
         solve_time_us=np.array([float(v.get("solve_time_us", np.nan)) for v in values]),
         qp_iterations=np.array([int(v.get("qp_iterations", 0)) for v in values]),
         converged=np.array([bool(v.get("converged", True)) for v in values]),

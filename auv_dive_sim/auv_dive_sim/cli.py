@@ -45,6 +45,17 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sigma-theta", type=float, default=0.0, dest="sigma_theta_deg", help="pitch sensor noise std, deg")
     p.add_argument("--observer-gain", default="auto", dest="observer_gain",
                    help=f"{'|'.join(GAINS)}: auto = printed G with --tuning paper, synthesised otherwise")
+    p.add_argument("--disturbance", default="none",
+                   help="none|forecast: the observer's wave-load forecast in the MPC prediction "
+                        "(needs --observer kf-wave or nroo-wave; default none)")
+    p.add_argument("--offset-free", default="auto", dest="offset_free",
+                   help="auto|on|off: bias estimate + steady-state target (auto = on with --tuning default)")
+    p.add_argument("--buoyancy-n", type=float, default=0.0, dest="buoyancy_n",
+                   help="plant B - W in N, [-30, 30] (remus plant only; default 0)")
+    p.add_argument("--fin-scale", type=float, default=1.0, dest="fin_scale",
+                   help="plant fin lift x F, [0.1, 5] (remus plant only; default 1)")
+    p.add_argument("--plant-coeff", action="append", default=[], dest="plant_coeff", metavar="NAME=VALUE",
+                   help="set a RemusCoefficients field of the plant only (repeatable; 0.1-10 x nominal)")
 
 
 def _scenario(args) -> Scenario:
@@ -53,6 +64,8 @@ def _scenario(args) -> Scenario:
         plant=args.plant, duration=args.duration, seed=args.seed, Hs=args.Hs, beta_deg=args.beta_deg,
         n_waves=args.n_waves, z_ref=args.z_ref, theta_ref_deg=args.theta_ref_deg, sigma_z=args.sigma_z,
         sigma_theta_deg=args.sigma_theta_deg, observer_gain=args.observer_gain,
+        disturbance=args.disturbance, offset_free=args.offset_free, buoyancy_n=args.buoyancy_n,
+        fin_scale=args.fin_scale, plant_coeffs=",".join(args.plant_coeff),
     )
 
 

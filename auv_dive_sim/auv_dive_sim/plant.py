@@ -236,7 +236,8 @@ class RemusPlant(_Plant):
 
 def make_plant(preset: str, *, Ts: float = 0.01, waves=None, x0=None, W=None, B=None,
                max_angle_rad: float = DEFAULT_MAX_ANGLE, max_rate_rad_s: float = DEFAULT_MAX_RATE,
-               substeps: int = 1, disturbance: str = "physical", wave_hold: bool = True):
+               substeps: int = 1, disturbance: str = "physical", wave_hold: bool = True,
+               coeffs: RemusCoefficients | None = None):
     """The plant of a preset (``paper`` | ``remus``), see the module docstring.
 
     ``wave_hold`` (remus): hold the wave load of (t_k, x_k) over each RK4 step,
@@ -246,7 +247,9 @@ def make_plant(preset: str, *, Ts: float = 0.01, waves=None, x0=None, W=None, B=
 
     ``waves``: None (calm sea), a ``WaveField``, or a ``SeaState`` (then the
     field is built for the preset's surge speed and the REMUS hull).
-    ``W``, ``B``, ``substeps`` apply to ``remus``; ``disturbance`` to ``paper``.
+    ``W``, ``B``, ``substeps``, ``coeffs`` (a perturbed RemusCoefficients: the
+    plant only, the design model keeps the nominal ones) apply to ``remus``;
+    ``disturbance`` to ``paper``.
     ``substeps`` = RK4 steps per Ts.  Default 1 (10 ms RK4 steps): measured
     on the remus plant held at 5 m under the default sea for 60 s, 10
     substeps change no state component by more than 1.1e-9.
@@ -259,10 +262,10 @@ def make_plant(preset: str, *, Ts: float = 0.01, waves=None, x0=None, W=None, B=
     elif waves is not None and not isinstance(waves, WaveField):
         raise BadInput(f"waves must be None, a SeaState or a WaveField, got {waves!r}")
     if preset == "paper":
-        if W is not None or B is not None:
-            raise BadInput(f"W and B apply to the remus plant only, got W={W!r}, B={B!r} for preset 'paper'")
+        if W is not None or B is not None or coeffs is not None:
+            raise BadInput(f"W, B and coeffs apply to the remus plant only, got W={W!r}, B={B!r} for preset 'paper'")
         return PaperPlant(Ts, waves, x0, max_angle_rad, max_rate_rad_s, disturbance=disturbance)
     if disturbance != "physical":
         raise BadInput(f"disturbance {disturbance!r} applies to the paper plant only")
     return RemusPlant(Ts, waves, x0, max_angle_rad, max_rate_rad_s, W=W, B=B, substeps=substeps,
-                      wave_hold=wave_hold)
+                      wave_hold=wave_hold, coeffs=coeffs)

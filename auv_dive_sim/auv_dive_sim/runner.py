@@ -36,6 +36,7 @@ class RunLog:
     qp_iterations: np.ndarray
     converged: np.ndarray
     max_violation: np.ndarray
+    wave_hat: np.ndarray | None = None   # estimated [Z_wave, M_wave] (observers with a load model)
     fallback: list = field(default_factory=list)
     observer_faults: list = field(default_factory=list)
     truncated: bool = False
@@ -55,33 +56,52 @@ def build_plant(sc: Scenario):
     waves = None
     if sc.waves_on:
         waves = WaveField(SeaState(Hs=sc.Hs, beta_deg=sc.beta_deg, N=sc.n_waves, seed=sc.seed), U=get_model(sc.plant, sc.Ts).U)
-    plant = make_plant(sc.plant, Ts=sc.Ts, waves=waves)
+    plant = make_plant(sc.plant, Ts=sc.Ts, waves=waves, **plant_perturbation(sc))
     # The sensor noise stream is seeded apart from the waves so turning noise on
     # does not change the sea.
     sensors = Sensors(sigma_z=sc.sigma_z, sigma_theta=np.deg2rad(sc.sigma_theta_deg), seed=sc.seed + 1_000_003)
     return plant, sensors
 
 
+def plant_perturbation(sc: Scenario) -> dict:
+    """make_plant options of --buoyancy-n, --fin-scale, --plant-coeff (the remus plant
+    only; the observer and controller keep the design model)."""
+    if sc.plant != "remus" or (sc.buoyancy_n == 0.0 and sc.fin_scale == 1.0 and not sc.plant_coeffs):
+        return {}
+    from dataclasses import replace
+
+    from auv_dive_msgs_py.model import RemusCoefficients
+
+    c = replace(RemusCoefficients(), **sc.coeffs)
+    c = replace(c, Z_delta_at_U=c.Z_delta_at_U * sc.fin_scale, M_delta_at_U=c.M_delta_at_U * sc.fin_scale)
+    W = c.W
+    return {"coeffs": c, "W": W, "B": W + sc.buoyancy_n}
+
+
 def build_observer(sc: Scenario):
     """The estimator of a scenario, or None for --observer truth."""
-    if sc.observer == "truth":
-        return None
-    from auv_dive_observer import make_observer
+    from auv_dive_observer.estimators import build_estimator
 
-    return make_observer(sc.observer, get_model(sc.plant, sc.Ts), method=sc.gain_method)
+    return build_estimator(sc)
 
 
 def build_controller(sc: Scenario):
-    from auv_dive_mpc import make_controller
+    """The controller alone (see build_control for the state-bias estimator of truth)."""
+    return build_control(sc)[0]
 
-    return make_controller(sc.controller, get_model(sc.plant, sc.Ts), tuning=sc.tuning)
+
+def build_control(sc: Scenario):
+    from auv_dive_mpc.disturbance import build_controller as _build
+
+    return _build(sc)
 
 
 def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
     """Run the closed loop of `sc` in process; `sink` (a BagSink) records the topics."""
     plant, sensors = build_plant(sc)
     observer = build_observer(sc)
-    controller = build_controller(sc)
+    controller, state_bias = build_control(sc)
+    has_load = getattr(observer, "load_model", None) is not None
     ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
     K = sc.steps
     Ts_ns = sc.Ts_ns
@@ -89,7 +109,7 @@ def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
         scenario=sc, t=np.arange(K) * sc.Ts, x=np.zeros((K, 4)), y=np.zeros((K, 2)),
         xhat=np.zeros((K, 4)), delta_cmd=np.zeros(K), delta=np.zeros(K), wave=np.zeros((K, 2)),
         solve_time_us=np.zeros(K), qp_iterations=np.zeros(K, int), converged=np.ones(K, bool),
-        max_violation=np.zeros(K),
+        max_violation=np.zeros(K), wave_hat=np.full((K, 2), np.nan) if has_load else None,
     )
     if sink is not None:
         sink.reference(0, ref)
@@ -114,8 +134,18 @@ def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
             xhat = np.array(observer.update(y, u_prev), float)
             fault = getattr(observer, "last_fault", None)
         xhat[3] = pitch_as_transported(xhat[3])
+        d = None
+        if has_load:
+            d = observer.d
+            if sink is not None:
+                sink.disturbance_state(t_ns, observer.load_model.names, d)
+                sink.wave_estimate(t_ns, observer.load_estimate())
+            log.wave_hat[k] = observer.load_estimate()
+        elif state_bias is not None:
+            d = state_bias.update(xhat, u_prev)
         if sink is not None:
             sink.state_estimate(t_ns, xhat)
+        controller.set_disturbance(d)
         res = controller.step(xhat, ref)
         u = float(res.delta)
         if sink is not None:
