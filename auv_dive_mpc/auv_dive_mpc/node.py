@@ -58,10 +58,15 @@ class MpcNode(nc.AnsweringNode, Node):
         p = self._setup(NODE_PARAMS)
         max_coast = p['max_coast_s']
         self.max_coast_ns = int(round(1e9 * max(0.0, nc.as_float('max_coast_s', max_coast))))
-        from auv_dive_mpc import make_controller
-        # The same call as auv_dive_sim.runner.build_controller.
-        self.ctrl = make_controller(self.sc.controller, get_model(self.sc.plant, self.sc.Ts),
-                                    tuning=self.sc.tuning)
+        from auv_dive_mpc.disturbance import build_controller
+        # The same call as auv_dive_sim.runner.build_control.
+        self.ctrl, self.state_bias = build_controller(self.sc)
+        load = getattr(self.ctrl.disturbance, 'load', None) if hasattr(self.ctrl, 'disturbance') else None
+        # The observer's load states arrive on their own topic: an estimate waits for
+        # the load states of its stamp (messages of two topics arrive in any order).
+        self.load_names = load.names if (load is not None and self.sc.observer != 'truth') else None
+        self.dist = {}       # t_ns -> d
+        self.waiting = {}    # t_ns -> state estimate waiting for its d
         self.ref = np.array([self.sc.z_ref, np.deg2rad(self.sc.theta_ref_deg)])
         self.pub = self.create_publisher(cv.JointState, C.ELEVATOR_CMD, C.qos_profile(C.ELEVATOR_CMD))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.MPC_DIAGNOSTICS,
@@ -69,6 +74,9 @@ class MpcNode(nc.AnsweringNode, Node):
         self.create_subscription(cv.Odometry, C.STATE_ESTIMATE, self._on_xhat,
                                  C.qos_profile(C.STATE_ESTIMATE))
         self.create_subscription(cv.PoseStamped, C.REFERENCE, self._on_ref, C.qos_profile(C.REFERENCE))
+        if self.load_names is not None:
+            self.create_subscription(cv.JointState, C.DISTURBANCE_STATE, self._on_dist,
+                                     C.qos_profile(C.DISTURBANCE_STATE))
         self.create_subscription(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, self._on_sim_diag,
                                  C.qos_profile(C.SIM_DIAGNOSTICS))
         self.answered = {}   # t_ns -> delta of the last few samples
@@ -86,6 +94,20 @@ class MpcNode(nc.AnsweringNode, Node):
         held = d['values'].get('held')
         if isinstance(held, (int, float)) and math.isfinite(held):
             self.sim_held = float(held)
+
+    def _on_dist(self, msg):
+        try:
+            t_ns, d = cv.disturbance_to_d(msg, self.load_names)
+        except nc.BadInput as e:
+            self.get_logger().warn(f'ignored disturbance state: {e}')
+            return
+        self.dist[t_ns] = d
+        if len(self.dist) > 64:
+            for t in sorted(self.dist)[:-32]:
+                del self.dist[t]
+        waiting = self.waiting.pop(t_ns, None)
+        if waiting is not None:
+            self._on_xhat(waiting)
 
     def _on_ref(self, msg):
         try:
@@ -110,6 +132,11 @@ class MpcNode(nc.AnsweringNode, Node):
         t_ns = cv.header_ns(msg)
         if t_ns in self.answered:
             self.pub.publish(cv.elevator_msg(t_ns, self.answered[t_ns]))
+            return
+        if self.load_names is not None and t_ns not in self.dist:
+            self.waiting[t_ns] = msg
+            if len(self.waiting) > 16:
+                del self.waiting[min(self.waiting)]
             return
         p, v = msg.pose.pose, msg.twist.twist
         try:
@@ -150,6 +177,11 @@ class MpcNode(nc.AnsweringNode, Node):
                          f'(> max_coast_s): holding {u:.6g} rad')
         else:
             try:
+                d = self.dist.pop(t_ns, None) if self.load_names is not None else None
+                if self.state_bias is not None:
+                    d = self.state_bias.update(xhat, self.ctrl.u_prev)
+                if hasattr(self.ctrl, 'set_disturbance'):
+                    self.ctrl.set_disturbance(d)
                 res = self.ctrl.step(xhat, self.ref)
                 u = float(res.delta)
                 values = nc.controller_diag_values(res)

@@ -88,12 +88,21 @@ class ObserverNode(nc.AnsweringNode, Node):
         self.max_gap = int(round(nc.as_float('max_gap_s', p['max_gap_s'], positive=True) / Ts))
         self.truth = self.sc.observer == 'truth'
         self.model = get_model(self.sc.plant, self.sc.Ts)
+        self.load_model = None
         if not self.truth:
-            from auv_dive_observer import make_observer
+            from auv_dive_observer.estimators import build_estimator
             # The same call as auv_dive_sim.runner.build_observer.
-            self.obs = make_observer(self.sc.observer, self.model, method=self.sc.gain_method)
+            self.obs = build_estimator(self.sc)
+            self.load_model = getattr(self.obs, 'load_model', None)
         self.pub = self.create_publisher(cv.Odometry, C.STATE_ESTIMATE,
                                          C.qos_profile(C.STATE_ESTIMATE))
+        if self.load_model is not None:
+            # The load states for the MPC (before the estimate: the MPC waits for both)
+            # and the load estimate for tools (issue 14).
+            self.pub_d = self.create_publisher(cv.JointState, C.DISTURBANCE_STATE,
+                                               C.qos_profile(C.DISTURBANCE_STATE))
+            self.pub_w = self.create_publisher(cv.WrenchStamped, C.WAVE_ESTIMATE,
+                                               C.qos_profile(C.WAVE_ESTIMATE))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.OBSERVER_DIAGNOSTICS,
                                           C.qos_profile(C.OBSERVER_DIAGNOSTICS))
         if self.truth:
@@ -115,6 +124,7 @@ class ObserverNode(nc.AnsweringNode, Node):
         self.u_last_t = None
         self.pending = []       # [(t_ns, y, arrival wall time)], sorted by stamp
         self.answered = {}      # t_ns -> xhat of the last few answered samples
+        self.answered_d = {}    # t_ns -> load states d of the same samples
         self.last_t = None      # stamp of the last estimate
         self.count = 0
         self.coast = 0          # estimates in a row not corrected by a measurement
@@ -265,6 +275,10 @@ class ObserverNode(nc.AnsweringNode, Node):
             obs_fault and 'nonfinite_y' in obs_fault)
         self.coast = 0 if corrected else self.coast + 1
         self.cmds.pop(t_ns - self.Ts_ns, None)
+        if self.load_model is not None:
+            self.answered_d[t_ns] = self.obs.d
+            if len(self.answered_d) > 16:
+                del self.answered_d[min(self.answered_d)]
         self.answered[t_ns] = (xhat, None if corrected else COAST_COV)
         if len(self.answered) > 16:
             del self.answered[min(self.answered)]
@@ -281,6 +295,11 @@ class ObserverNode(nc.AnsweringNode, Node):
     def _publish(self, t_ns, xhat, fault, u_prev=None, resent=False, message=None, cov=None):
         if resent:
             xhat, cov = xhat if isinstance(xhat, tuple) else (xhat, None)
+        d = self.answered_d.get(t_ns) if self.load_model is not None else None
+        if d is not None:
+            self.pub_d.publish(cv.disturbance_msg(t_ns, self.load_model.names, d))
+            w = self.load_model.load(d)
+            self.pub_w.publish(cv.wave_wrench_msg(t_ns, float(w[0]), float(w[1])))
         self.pub.publish(cv.odometry_msg(t_ns, xhat, cov))
         if resent:
             return

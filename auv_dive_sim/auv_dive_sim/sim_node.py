@@ -62,6 +62,7 @@ from rclpy.node import Node  # noqa: E402
 
 from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
+from auv_dive_msgs_py.loadmodel import load_model_for  # noqa: E402
 
 NODE_PARAMS = {
     'ready_timeout_s': 60.0,
@@ -273,6 +274,9 @@ class SimNode(Node):
         if self.mode == 'lockstep':
             n_loop = len([t for t in self.n_cmd_stamps if t < done * self.Ts_ns])
             expect.update({f'expect:{t}': n_loop for t in LOOP_TOPICS})
+            if self.sc.observer not in ('truth',) and load_model_for(self.sc) is not None:
+                # the observer's load topics (issue 14), one per answered sample
+                expect.update({f'expect:{t}': n_loop for t in (C.WAVE_ESTIMATE, C.DISTURBANCE_STATE)})
         values = {'complete': done == self.K, 'steps': done, 'timeouts': self.timeouts,
                   'retries': self.retries, 'wall_s': wall,
                   'steps_per_s': done / wall if wall > 0 else 0.0,

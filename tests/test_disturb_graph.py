@@ -1,0 +1,65 @@
+"""Issues 14/17 in the node graph: a lockstep run with a load-estimating observer or
+the offset-free truth path equals the in-process run (estimates, commands, load estimate)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import isolated_env
+
+ENV = isolated_env()
+DDS_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
+
+
+def _rows(bag, Ts_ns):
+    from auv_dive_msgs_py import bag as B
+    from auv_dive_msgs_py import contract as C
+    from auv_dive_msgs_py import convert as cv
+
+    rows = {C.GROUND_TRUTH: {}, C.STATE_ESTIMATE: {}, C.ELEVATOR_CMD: {}, C.WAVE_ESTIMATE: {}}
+    for topic, _, _, _, msg in B.read_messages(bag, topics=list(rows)):
+        if topic == C.ELEVATOR_CMD:
+            t_ns, v = cv.elevator_to_delta(msg)
+        elif topic == C.WAVE_ESTIMATE:
+            t_ns, v = cv.wave_wrench_to_w(msg)
+        else:
+            t_ns, v = cv.odometry_to_x(msg)
+        rows[topic].setdefault(C.sample_index(t_ns, Ts_ns), v)
+    return rows
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("opts", [
+    dict(case=2, observer="kf-wave", disturbance="forecast"),
+    dict(case=1, observer="truth", buoyancy_n=9.0),
+    dict(case=1, observer="nroo", buoyancy_n=-9.0),
+])
+def test_graph_equals_inprocess_with_load_estimate(tmp_path, opts):
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_sim.bagio import log_from_bag
+    from auv_dive_sim.launcher import run_graph
+    from auv_dive_sim.runner import simulate
+
+    sc = Scenario(duration=4.0, **opts)
+    res = run_graph(sc, str(tmp_path / "run"), mode="lockstep", extra_env={k: ENV[k] for k in DDS_KEYS})
+    assert all(rc == 0 for rc in res["returncodes"].values()), res["returncodes"]
+    assert res["sim"]["complete"] is True and res["sim"]["timeouts"] == 0
+    K = sc.steps
+    log = simulate(sc)
+    rows = _rows(res["bag"], sc.Ts_ns)
+    for topic, ref in (("/auv/ground_truth", log.x), ("/auv/state_estimate", log.xhat),
+                       ("/auv/elevator_cmd", log.delta_cmd)):
+        got = np.array([rows[topic][k] for k in range(K)])
+        if topic == "/auv/ground_truth":
+            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9, err_msg=topic)
+        else:
+            assert np.array_equal(got, ref), topic      # bit-identical
+    if log.wave_hat is not None:
+        got = np.array([rows["/auv/wave_estimate"][k] for k in range(K)])
+        assert np.array_equal(got, log.wave_hat)
+        back = log_from_bag(res["bag"], scenario=sc)   # the bag reader gives it back
+        assert np.array_equal(back.wave_hat, log.wave_hat)
+        assert np.abs(log.wave_hat[:, 0]).max() > 0.1
+    else:
+        assert not rows["/auv/wave_estimate"]
+    assert np.abs(log.delta_cmd).max() > 1e-3
