@@ -45,6 +45,10 @@ def golden_scenarios():
                                     sigma_z=0.02, sigma_theta_deg=0.2),
         # the printed configuration exactly (Hildreth, printed G), paper plant
         "case1_paper_tuning": Scenario(case=1, tuning="paper", plant="paper", duration=3.0),
+        # issue 14: the wave-load Kalman filter and the MPC's load forecast
+        "case2_kfwave_forecast": Scenario(case=2, observer="kf-wave", disturbance="forecast", duration=3.0),
+        # issue 17: a 9 N buoyant plant under the offset-free default
+        "case1_buoyancy9": Scenario(case=1, buoyancy_n=9.0, duration=3.0),
     }
 
 
