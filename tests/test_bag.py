@@ -67,7 +67,7 @@ def written(tmp_path_factory):
     bag_dir = root / 'dive_run'
     recs = make_records()
     with B.BagWriter(bag_dir, chunk_size=32 * 1024, custom_data={'case': '2'}) as w:
-        for topic in k.TOPICS:
+        for topic in dict.fromkeys(r[0] for r in recs):   # the topics with messages
             w.add_topic(topic)
         w.add_metadata('auv_dive_scenario', SCENARIO)
         for topic, msg, lt, pt, _ in recs:

@@ -47,6 +47,9 @@ SPEC_S4 = {
     '/auv/mpc/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     '/auv/observer/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     '/auv/sim/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/auv/wave_estimate': 'geometry_msgs/msg/WrenchStamped',
+    # not in SPEC s4: the observer's load states for the MPC (issue 14/17, docs/notes/disturb.md)
+    '/auv/disturbance_state': 'sensor_msgs/msg/JointState',
 }
 
 
@@ -54,7 +57,7 @@ def test_topic_table_matches_spec():
     assert {n: t.type for n, t in k.TOPICS.items()} == SPEC_S4
     assert (k.CLOCK, k.MEASUREMENT, k.STATE_ESTIMATE, k.ELEVATOR_CMD, k.GROUND_TRUTH,
             k.WAVE_WRENCH, k.REFERENCE, k.MPC_DIAGNOSTICS, k.OBSERVER_DIAGNOSTICS,
-            k.SIM_DIAGNOSTICS) == tuple(SPEC_S4)
+            k.SIM_DIAGNOSTICS, k.WAVE_ESTIMATE, k.DISTURBANCE_STATE) == tuple(SPEC_S4)
     assert k.WORLD_FRAME == 'odom_ned' and k.BODY_FRAME == 'base_link_frd'
     for name, spec in k.TOPICS.items():
         cls = k.type_class(spec.type)

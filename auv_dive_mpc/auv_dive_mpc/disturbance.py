@@ -206,7 +206,7 @@ class StateBiasEstimator:
         return self.b.copy()
 
 
-def build_controller(sc):
+def build_controller(sc, **overrides):
     """(controller, StateBiasEstimator or None) of a scenario: the one builder of the
     in-process runner and mpc_node.  The scenario's offset-free and forecast
     choices override the tuning's (``--tuning paper`` defaults to neither)."""
@@ -219,7 +219,7 @@ def build_controller(sc):
     over = {}
     if sc.controller == "mpc-nmol":
         over = {"offset_free": sc.offset_free_on, "disturbance_forecast": sc.forecast_on}
-    ctrl = make_controller(sc.controller, model, tuning=sc.tuning, **over)
+    ctrl = make_controller(sc.controller, model, tuning=sc.tuning, **{**over, **overrides})
     load = load_model_for(sc)
     state_bias = None
     if load is not None and hasattr(ctrl, "attach_load_model"):

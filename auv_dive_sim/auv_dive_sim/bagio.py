@@ -20,6 +20,8 @@ from auv_dive_msgs_py.scenario import Scenario
 #: The topics an in-process run records (the graph records the same).
 RECORDED = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.STATE_ESTIMATE, C.ELEVATOR_CMD,
             C.WAVE_WRENCH, C.REFERENCE, C.MPC_DIAGNOSTICS, C.WAVE_ESTIMATE, C.DISTURBANCE_STATE)
+#: Recorded topics only some runs have (observers with a load model): added at first write.
+LAZY = (C.WAVE_ESTIMATE, C.DISTURBANCE_STATE)
 #: Metadata record holding the scenario of the run, so `report` knows what ran.
 SCENARIO_RECORD = "auv_dive_scenario"
 
@@ -38,10 +40,15 @@ class BagSink:
         self._cv = convert
         self._w = BagWriter(bag_dir)
         for topic in RECORDED:
-            self._w.add_topic(topic, C.topic_type(topic), C.qos_spec(topic))
+            if topic not in LAZY:
+                self._w.add_topic(topic, C.topic_type(topic), C.qos_spec(topic))
+        self._lazy = set(LAZY)
         self._w.add_metadata(SCENARIO_RECORD, {"scenario": json.dumps(scenario.to_dict())})
 
     def _put(self, topic, msg, t_ns):
+        if topic in self._lazy:   # a topic only some observers publish: listed once it has data
+            self._w.add_topic(topic, C.topic_type(topic), C.qos_spec(topic))
+            self._lazy.discard(topic)
         self._w.write(topic, self._ser(msg), t_ns, t_ns)
 
     def clock(self, t_ns):

@@ -193,6 +193,9 @@ def _set_past(ctrl, xhat, u_run, k) -> None:
         ctrl.u_prev = float(u_run[k - 1]) if k > 0 else 0.0
     if hasattr(ctrl, "x_prev"):
         ctrl.x_prev = np.array(xhat[k - 1]) if k > 0 else None
+    d = getattr(ctrl, "_bench_dist", None)   # the load states the run's controller got
+    if d is not None:
+        ctrl.set_disturbance(d[k])
 
 
 def _replay_steps(ctrl, xhat, u_run, ref, idx, passes: int, collect=None, warmup: bool = True,
@@ -251,9 +254,11 @@ def _windows(K: int, n_windows: int, length: int) -> np.ndarray:
 
 def _bench_mpc(log, model, ref, plan) -> tuple[dict, dict, list]:
     """MPC-NMOL step on every recorded state; QP instances for the QP bench."""
-    from auv_dive_mpc import make_controller
+    from auv_dive_mpc.disturbance import build_controller
 
-    ctrl = make_controller("mpc-nmol", model, tuning="default")
+    # the run's own controller (offset-free default: it also gets the run's load states)
+    ctrl = build_controller(log.scenario)[0]
+    ctrl._bench_dist = log.dist
     K = len(log.t)
     idx = np.arange(K)
     instances = []
@@ -277,7 +282,8 @@ def _bench_mpc(log, model, ref, plan) -> tuple[dict, dict, list]:
     # The same step with the exact QP solver instead of Hildreth (a what-if, same states).
     variants = {}
     try:
-        alt = make_controller("mpc-nmol", model, tuning="default", qp_solver="daqp")
+        alt = build_controller(log.scenario, qp_solver="daqp")[0]
+        alt._bench_dist = log.dist
         t_alt, i_alt = _replay_steps(alt, log.xhat, log.delta_cmd, ref, idx, 1)
         variants["qp_solver=daqp"] = {**_stats(t_alt), "fallback_steps": int(i_alt["fallback_steps"]),
                                       "max_abs_delta_diff_to_run_rad":

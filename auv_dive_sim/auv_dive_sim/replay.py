@@ -94,7 +94,10 @@ class ReplayPlan:
 
 def _input_topics(rerun: str, sc: Scenario) -> Tuple[str, ...]:
     y_topic = C.GROUND_TRUTH if sc.observer == 'truth' else C.MEASUREMENT
-    return {'observer': (y_topic, C.ELEVATOR_CMD), 'controller': (C.STATE_ESTIMATE,),
+    from auv_dive_msgs_py.loadmodel import load_model_for
+    # the MPC of a scenario with a load model also waits for the observer's load states
+    dist = (C.DISTURBANCE_STATE,) if sc.observer != 'truth' and load_model_for(sc) is not None else ()
+    return {'observer': (y_topic, C.ELEVATOR_CMD), 'controller': (C.STATE_ESTIMATE,) + dist,
             'both': (y_topic,)}[rerun]
 
 
@@ -431,8 +434,9 @@ def _rerun(plan: ReplayPlan, out: str, rate, timeout_s, retry_s, step_timeout_s,
                 y_topic = next(t for t in plan.inputs if t != C.ELEVATOR_CMD)
                 step_inputs.append((y_topic, plan.inputs[y_topic][k]))
             else:
-                t_in = next(iter(plan.inputs))
-                step_inputs.append((t_in, plan.inputs[t_in][k]))
+                for t_in in reversed(list(plan.inputs)):   # load states before the estimate
+                    if k in plan.inputs[t_in]:
+                        step_inputs.append((t_in, plan.inputs[t_in][k]))
             for topic, data in step_inputs:
                 player.publish(topic, data, t_ns)
             for topic, by_k in plan.passthrough.items():

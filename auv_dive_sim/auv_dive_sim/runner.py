@@ -37,6 +37,7 @@ class RunLog:
     converged: np.ndarray
     max_violation: np.ndarray
     wave_hat: np.ndarray | None = None   # estimated [Z_wave, M_wave] (observers with a load model)
+    dist: np.ndarray | None = None       # the load states d^ the controller got (None: none)
     fallback: list = field(default_factory=list)
     observer_faults: list = field(default_factory=list)
     truncated: bool = False
@@ -145,6 +146,10 @@ def simulate(sc: Scenario, sink=None, progress=None) -> RunLog:
             d = state_bias.update(xhat, u_prev)
         if sink is not None:
             sink.state_estimate(t_ns, xhat)
+        if d is not None:
+            if log.dist is None:
+                log.dist = np.full((K, len(d)), np.nan)
+            log.dist[k] = d
         controller.set_disturbance(d)
         res = controller.step(xhat, ref)
         u = float(res.delta)
