@@ -4,7 +4,7 @@ from __future__ import annotations
 import dataclasses
 
 from auv_dive_msgs_py.scenario import Scenario
-from auv_dive_sim.cli import build_parser, scenario_flags
+from auv_dive_sim.cli import _scenario, build_parser, scenario_flags
 
 #: The spellings the README's "Scenario options" documents.
 README_FLAGS = ("--case", "--observer", "--controller", "--tuning", "--plant", "--duration", "--seed", "--hs",
@@ -33,7 +33,7 @@ def test_every_scenario_field_has_one_flag_in_simulate_and_launch():
 
 def test_defaults_are_the_dataclass_defaults():
     args = build_parser().parse_args(["simulate", "--out", "x"])
-    sc = Scenario(**{f.name: getattr(args, f.name) for f in dataclasses.fields(Scenario)})
+    sc = _scenario(args)
     assert sc == Scenario()
 
 

@@ -159,7 +159,9 @@ def test_fault_run_diagnostics(fault_run):
     mpc = _diags(bag, C.MPC_DIAGNOSTICS)
     mf = [(t // 10_000_000, d["values"].get("fault", ""), d) for t, d in mpc if d["level"] >= 1]
     holds = [k for k, f, _ in mf if "stale_estimate" in f]
-    assert holds and min(holds) >= 325 and max(holds) < 350     # NaN window longer than max_coast_s
+    # NaN window longer than max_coast_s; at t = 3.5 s the vehicle is at the surface, where 0.5 s
+    # of prediction may leave the gate's 0.5 m: the observer then re-acquires within reacquire_s (0.5 s)
+    assert holds and min(holds) >= 325 and max(holds) < 350 + 50
     assert any("estimate_gap_20" in f for _, f, _ in mf)
     assert not any("restart" in f for _, f, _ in mf)
 

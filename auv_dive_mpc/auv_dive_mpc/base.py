@@ -69,7 +69,22 @@ class ControllerBase:
         self.qvec = q
         self.cons = ConstraintBuilder(Np, config.Nu, self.du_max, self.u_min, self.u_max, bounds,
                                       config.move_block)
+        self.disturbance = None    # a disturbance.DisturbanceHook (attach_load_model)
         self.reset()
+
+    def attach_load_model(self, load) -> None:
+        """Use the observer's load estimate (``set_disturbance``) as configured by
+        ``offset_free`` / ``disturbance_forecast`` (disturbance.py)."""
+        from .disturbance import DisturbanceHook
+
+        c = self.config
+        self.disturbance = DisturbanceHook(self.model, self.pmodel, load, c.Np, bias=c.offset_free,
+                                           forecast=c.disturbance_forecast)
+
+    def set_disturbance(self, d) -> None:
+        """The load states d^(k) for the next step (None: no estimate this sample)."""
+        if self.disturbance is not None:
+            self.disturbance.set(d)
 
     def reset(self, u_prev: float = 0.0) -> None:
         """Forget the past: cold multipliers, no disturbance estimate, u(k-1) = ``u_prev``

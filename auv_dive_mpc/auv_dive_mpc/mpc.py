@@ -68,8 +68,17 @@ class MpcNmol(ControllerBase):
             if w is not None:
                 c = c + w
         use_c = cfg.linearisation == "affine" or cfg.disturbance_ff
+        v = None
+        hook = self.disturbance
+        if hook is not None and hook.active:      # the load estimate (disturbance.py)
+            cb = hook.bias_term()
+            if cb is not None:
+                c = (c if use_c else np.zeros(4)) + cb
+                use_c = True
+            v = hook.output_response(self._Abar, self._C)
+            ref = hook.reference(ref)
         pred = prediction_matrices(self._Abar, self._B, self._C, cfg.Np, cfg.Nu, c if use_c else None,
-                                  cfg.move_block)
+                                  cfg.move_block, v)
         free = pred.Psi @ xhat + pred.Gamma * self.u_prev + pred.offset
         e = free - np.tile(ref, cfg.Np)
         QT = self.qvec[:, None] * pred.Theta

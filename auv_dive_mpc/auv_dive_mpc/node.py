@@ -1,7 +1,7 @@
 """mpc_node: /auv/state_estimate (+ /auv/reference) -> /auv/elevator_cmd.
 
 A thin rclpy wrapper: it declares the parameters, builds the controller exactly
-as the in-process runner builds it (``make_controller``), converts each message
+as the in-process runner builds it (``disturbance.build_controller``), converts each message
 and hands it to an :class:`~auv_dive_mpc.session.MpcSession`, which answers
 each estimate with one controller step and holds the fault handling
 (retransmissions, stale estimates, gaps, restarts; see there), and publishes
@@ -41,23 +41,28 @@ class MpcNode(nc.AnsweringNode, Node):
         super().__init__('mpc', automatically_declare_parameters_from_overrides=False)
         p = self._setup(NODE_PARAMS)
         max_coast_ns = C.ns_from_seconds(max(0.0, nc.as_float('max_coast_s', p['max_coast_s'])))
-        from auv_dive_mpc import make_controller
-        # The same call as auv_dive_sim.runner.build_controller.
+        from auv_dive_mpc.disturbance import build_controller
+        # The same call as auv_dive_sim.runner.build_control.
         sc = self.sc
-        ctrl = make_controller(sc.controller, get_model(sc.plant, sc.Ts), tuning=sc.tuning,
-                               **sc.actuator_overrides)
+        ctrl, state_bias = build_controller(sc, **sc.actuator_overrides)
+        load = getattr(ctrl.disturbance, 'load', None) if ctrl.disturbance is not None else None
+        # The observer's load states arrive on their own topic (the session matches them by stamp).
+        self.load_names = load.names if (load is not None and sc.observer != 'truth') else None
         ramp = None if sc.depth_ref_rate <= 0 else (lambda k, zt: sc.depth_reference(k * sc.Ts, zt))
         self.session = MpcSession(
-            ctrl, [self.sc.z_ref, np.deg2rad(self.sc.theta_ref_deg)], self.sc.Ts_ns,
+            ctrl, [sc.z_ref, np.deg2rad(sc.theta_ref_deg)], sc.Ts_ns,
             max_coast_ns=max_coast_ns, t_start=time.monotonic(),
             join_wait=self.mode == 'lockstep' and self.expect_subscribers > 0,
-            reference_at=ramp)
+            reference_at=ramp, load_names=self.load_names, state_bias=state_bias)
         self.pub = self.create_publisher(cv.JointState, C.ELEVATOR_CMD, C.qos_profile(C.ELEVATOR_CMD))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.MPC_DIAGNOSTICS,
                                           C.qos_profile(C.MPC_DIAGNOSTICS))
         self.create_subscription(cv.Odometry, C.STATE_ESTIMATE, self._on_xhat,
                                  C.qos_profile(C.STATE_ESTIMATE))
         self.create_subscription(cv.PoseStamped, C.REFERENCE, self._on_ref, C.qos_profile(C.REFERENCE))
+        if self.load_names is not None:
+            self.create_subscription(cv.JointState, C.DISTURBANCE_STATE, self._on_dist,
+                                     C.qos_profile(C.DISTURBANCE_STATE))
         self.create_subscription(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, self._on_sim_diag,
                                  C.qos_profile(C.SIM_DIAGNOSTICS))
 
@@ -68,6 +73,14 @@ class MpcNode(nc.AnsweringNode, Node):
         except nc.BadInput:
             return
         self.session.on_sim_status(d['values'])
+
+    def _on_dist(self, msg):
+        try:
+            t_ns, d = cv.disturbance_to_d(msg, self.load_names)
+        except nc.BadInput as e:
+            self.get_logger().warn(f'ignored disturbance state: {e}')
+            return
+        self._publish(self.session.on_disturbance(t_ns, d))
 
     def _on_ref(self, msg):
         try:
@@ -91,6 +104,8 @@ class MpcNode(nc.AnsweringNode, Node):
             theta = float('nan')  # the core holds on a non-finite estimate
         xhat = np.array([v.linear.z, v.angular.y, p.position.z, theta], float)
         uncorrected = is_uncorrected(msg.pose.covariance[14])  # the [z, z] entry
+        if self.load_names is not None:   # wait for d^ only if someone publishes it
+            self.session.load_expected = self.count_publishers(C.DISTURBANCE_STATE) > 0
         self._publish(self.session.on_estimate(cv.header_ns(msg), xhat, uncorrected, time.monotonic()))
 
     def _answer(self, msg):

@@ -68,13 +68,23 @@ class MpcSession:
 
     def __init__(self, ctrl, ref, Ts_ns: int, *, max_coast_ns: int = 250_000_000,
                  join_wait: bool = False, t_start: float = 0.0, join_wait_s: float = 2.0,
-                 reference_at=None):
+                 reference_at=None, load_names=None, state_bias=None):
         self.ctrl = ctrl
         self.ref = np.asarray(ref, float)
         # reference_at(k, z_target) -> the depth the controller sees at sample k (a
         # ramped setpoint, Scenario.depth_reference at k Ts, as the in-process runner
         # computes it); None: the setpoint itself
         self.reference_at = reference_at
+        # Load states d^ (issues 14, 17): with ``load_names`` the observer sends d^(k) on its
+        # own topic and an estimate waits for the d^ of its stamp (two topics arrive in any
+        # order); ``state_bias`` (truth + offset-free) estimates the bias from the state here.
+        self.load_names = load_names
+        # the node clears this while no one publishes load states (an MPC fed by another
+        # estimator, or started alone): the estimate is then answered without d^
+        self.load_expected = load_names is not None
+        self.state_bias = state_bias
+        self.dist = {}            # t_ns -> d^
+        self.waiting = {}         # t_ns -> (xhat, uncorrected, now) waiting for its d^
         self.Ts_ns = int(Ts_ns)
         self.max_coast_ns = int(max_coast_ns)
         # lockstep graph with expected subscribers: a restarted node waits for the sim's 'held'
@@ -103,10 +113,24 @@ class MpcSession:
             return f'ignored reference: {e}'
         return None
 
+    def on_disturbance(self, t_ns: int, d) -> List[Output]:
+        """The observer's load states d^(t_ns); answers the estimate that waited for them."""
+        self.dist[t_ns] = np.asarray(d, float)
+        if len(self.dist) > 64:
+            for t in sorted(self.dist)[:-32]:
+                del self.dist[t]
+        waiting = self.waiting.pop(t_ns, None)
+        return [] if waiting is None else self.on_estimate(t_ns, *waiting)
+
     def on_estimate(self, t_ns: int, xhat, uncorrected: bool, now: float = 0.0) -> List[Output]:
         """Answer x^(t_ns) with u(t_ns) (``now``: wall seconds, for the join wait only)."""
         if t_ns in self.answered:
             return [Command(t_ns, self.answered[t_ns])]
+        if self.load_names is not None and self.load_expected and t_ns not in self.dist:
+            self.waiting[t_ns] = (xhat, uncorrected, now)
+            if len(self.waiting) > ANSWERED_KEEP:
+                del self.waiting[min(self.waiting)]
+            return []
         if (self.last_t is None and t_ns > 0 and self.sim_held is None and self.join_wait
                 and now < self.join_until):
             # Joined a running lockstep graph without knowing the command the plant
@@ -164,6 +188,10 @@ class MpcSession:
     def _solve(self, t_ns: int, xhat: np.ndarray, faults: list, notes: list):
         """(StepResult, level) of one controller step; a failing step holds the command."""
         try:
+            d = self.dist.pop(t_ns, None) if self.load_names is not None else None
+            if self.state_bias is not None:
+                d = self.state_bias.update(xhat, self.ctrl.u_prev)
+            self.ctrl.set_disturbance(d)
             res = self.ctrl.step(xhat, self._reference(t_ns))
             u = float(res.delta)
             if res.fallback == 'nonfinite-state':

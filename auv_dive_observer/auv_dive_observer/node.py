@@ -48,11 +48,9 @@ def session_from_params(sc, mode: str, p: dict) -> ObserverSession:
         stale_samples=nc.as_integer('stale_samples', p['stale_samples'], lo=1),
         reacquire_samples=max(1, int(round(reacq / Ts))))
     model = get_model(sc.plant, sc.Ts)
-    obs = None
-    if sc.observer != 'truth':
-        from auv_dive_observer import make_observer
-        # The same call as auv_dive_sim.runner.build_observer.
-        obs = make_observer(sc.observer, model, method=sc.gain_method)
+    from auv_dive_observer.estimators import build_estimator
+    # The same call as auv_dive_sim.runner.build_observer (None for observer:=truth).
+    obs = build_estimator(sc)
     return ObserverSession(obs, model, sc.Ts_ns, mode=mode, kind=sc.observer, gate=gate,
                            max_gap=int(round(nc.as_float('max_gap_s', p['max_gap_s'], positive=True) / Ts)),
                            u_wait_s=nc.as_float('u_wait_s', p['u_wait_s'], positive=True))
@@ -65,6 +63,14 @@ class ObserverNode(nc.AnsweringNode, Node):
         self.session = session_from_params(self.sc, self.mode, p)
         self.pub = self.create_publisher(cv.Odometry, C.STATE_ESTIMATE,
                                          C.qos_profile(C.STATE_ESTIMATE))
+        self.load_model = self.session.load_model
+        if self.load_model is not None:
+            # The load states for the MPC (before the estimate: the MPC waits for both)
+            # and the load estimate for tools (issue 14).
+            self.pub_d = self.create_publisher(cv.JointState, C.DISTURBANCE_STATE,
+                                               C.qos_profile(C.DISTURBANCE_STATE))
+            self.pub_w = self.create_publisher(cv.WrenchStamped, C.WAVE_ESTIMATE,
+                                               C.qos_profile(C.WAVE_ESTIMATE))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.OBSERVER_DIAGNOSTICS,
                                           C.qos_profile(C.OBSERVER_DIAGNOSTICS))
         if self.session.truth:
@@ -127,6 +133,11 @@ class ObserverNode(nc.AnsweringNode, Node):
     def _publish(self, outputs):
         for o in outputs:
             if isinstance(o, Estimate):
+                if o.d is not None:
+                    # the load states before the estimate: the MPC waits for both
+                    self.pub_d.publish(cv.disturbance_msg(o.t_ns, self.load_model.names, o.d))
+                    w = self.load_model.load(o.d)
+                    self.pub_w.publish(cv.wave_wrench_msg(o.t_ns, float(w[0]), float(w[1])))
                 self.pub.publish(cv.odometry_msg(o.t_ns, o.xhat, o.cov))
             else:
                 self.diag.publish(cv.diagnostics_msg(o.t_ns, 'auv_dive_observer', level=o.level,

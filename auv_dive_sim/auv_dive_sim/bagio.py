@@ -19,7 +19,10 @@ from auv_dive_msgs_py.scenario import Scenario
 
 #: The topics an in-process run records (the graph records the same).
 RECORDED = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.STATE_ESTIMATE, C.ELEVATOR_CMD,
-            C.WAVE_WRENCH, C.REFERENCE, C.MPC_DIAGNOSTICS, C.SEA_SURFACE)
+            C.WAVE_WRENCH, C.REFERENCE, C.MPC_DIAGNOSTICS, C.SEA_SURFACE, C.WAVE_ESTIMATE,
+            C.DISTURBANCE_STATE)
+#: Recorded topics only some runs have (observers with a load model): added at first write.
+LAZY = (C.WAVE_ESTIMATE, C.DISTURBANCE_STATE)
 
 
 class BagSink:
@@ -36,10 +39,15 @@ class BagSink:
         self._cv = convert
         self._w = BagWriter(bag_dir)
         for topic in RECORDED:
-            self._w.add_topic(topic, C.topic_type(topic), C.qos_spec(topic))
+            if topic not in LAZY:
+                self._w.add_topic(topic, C.topic_type(topic), C.qos_spec(topic))
+        self._lazy = set(LAZY)
         self._w.add_metadata(SCENARIO_RECORD, {"scenario": json.dumps(scenario.to_dict())})
 
     def _put(self, topic, msg, t_ns):
+        if topic in self._lazy:   # a topic only some observers publish: listed once it has data
+            self._w.add_topic(topic, C.topic_type(topic), C.qos_spec(topic))
+            self._lazy.discard(topic)
         self._w.write(topic, self._ser(msg), t_ns, t_ns)
 
     def clock(self, t_ns):
@@ -62,6 +70,12 @@ class BagSink:
 
     def sea_surface(self, t_ns, z_surface):
         self._put(C.SEA_SURFACE, self._cv.sea_surface_msg(t_ns, z_surface), t_ns)
+
+    def wave_estimate(self, t_ns, w):
+        self._put(C.WAVE_ESTIMATE, self._cv.wave_wrench_msg(t_ns, float(w[0]), float(w[1])), t_ns)
+
+    def disturbance_state(self, t_ns, names, d):
+        self._put(C.DISTURBANCE_STATE, self._cv.disturbance_msg(t_ns, names, d), t_ns)
 
     def reference(self, t_ns, ref):
         self._put(C.REFERENCE, self._cv.reference_msg(t_ns, float(ref[0]), float(ref[1])), t_ns)
@@ -182,7 +196,7 @@ def _values_by_stamp(bag_dir: str, topics) -> dict:
                 t_ns, v = cv.header_ns(msg), np.array([msg.pose.pose.position.z, np.nan])
         elif topic == C.ELEVATOR_CMD:
             t_ns, v = cv.elevator_to_delta(msg)
-        elif topic == C.WAVE_WRENCH:
+        elif topic == C.WAVE_WRENCH or topic == C.WAVE_ESTIMATE:
             t_ns, v = cv.wave_wrench_to_w(msg)
         elif topic == C.SEA_SURFACE:
             t_ns, v = cv.sea_surface_to_z(msg)
@@ -227,6 +241,9 @@ def _runlog(raw: dict, scenario: Scenario, bag_dir: str, summary: dict, from_bag
     # /auv/sea_surface (older bags have none: None, the figures then draw the mean surface only)
     sea = (np.array([rows[C.SEA_SURFACE].get(k, np.nan) for k in ks], float)
            if rows[C.SEA_SURFACE] else None)
+    wave_hat = None
+    if rows[C.WAVE_ESTIMATE]:
+        wave_hat = np.array([rows[C.WAVE_ESTIMATE].get(k, (np.nan, np.nan)) for k in ks], float)
     diags = [rows[C.MPC_DIAGNOSTICS].get(k, {}) for k in ks]
     values = [d.get("values", d) if isinstance(d, dict) else {} for d in diags]
     # The applied angle is the plant's rate-limited response to the commands.
@@ -234,7 +251,7 @@ def _runlog(raw: dict, scenario: Scenario, bag_dir: str, summary: dict, from_bag
     truncated = bool(summary.get("truncated")) or (from_bag and K < scenario.steps)
     return RunLog(
         scenario=scenario, t=np.array(ks) * scenario.Ts, x=x, y=y, xhat=xhat, delta_cmd=cmd,
-        delta=delta, wave=wave,
+        delta=delta, wave=wave, wave_hat=wave_hat,
         solve_time_us=np.array([float(v.get("solve_time_us", np.nan)) for v in values]),
         qp_iterations=np.array([int(v.get("qp_iterations", 0)) for v in values]),
         converged=np.array([bool(v.get("converged", True)) for v in values]),

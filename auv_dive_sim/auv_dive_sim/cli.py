@@ -14,7 +14,8 @@ import sys
 from auv_dive_msgs_py.errors import BadInput
 
 from auv_dive_msgs_py.model import PRESETS
-from auv_dive_msgs_py.scenario import CASES, CONTROLLERS, GAINS, OBSERVERS, TUNINGS, Scenario
+from auv_dive_msgs_py.scenario import (CASES, CONTROLLERS, DISTURBANCES, GAINS, OBSERVERS, OFFSET_FREE, TUNINGS,
+                                       Scenario)
 
 from .rundir import check_new_out as _check_out
 
@@ -56,7 +57,16 @@ SCENARIO_FLAGS = {
     "rate_max_deg_s": (None, "elevator rate limit of plant and controller, deg/s, in [0.5, 60]", None),
     "delta_max_deg": (None, "elevator angle limit of plant and controller, deg, in [1, 45]", None),
     "depth_ref_rate": (None, "ramp the depth reference from z0 at this rate, m/s, in [0, 1] (0 = a step)", None),
+    "disturbance": (None, "the observer's wave-load forecast in the MPC prediction "
+                    "(forecast needs --observer kf-wave or nroo-wave)", DISTURBANCES),
+    "offset_free": (None, "bias estimate + steady-state target (auto = on with --tuning default)", OFFSET_FREE),
+    "buoyancy_n": (None, "plant B - W, N, in [-30, 30] (remus plant only)", None),
+    "fin_scale": (None, "plant fin lift x F, in [0.1, 5] (remus plant only)", None),
+    "plant_coeffs": ("--plant-coeff", "NAME=VALUE: a RemusCoefficients field of the plant only "
+                     "(repeatable; 0.1-10 x nominal)", None),
 }
+#: Scenario fields given by a repeatable flag, joined with "," into the field's string.
+REPEATABLE = ("plant_coeffs",)
 
 
 def _bool(s: str) -> bool:
@@ -92,6 +102,9 @@ def scenario_flags(cls=Scenario) -> list:
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     for flag, name, typ, default, choices, hlp in scenario_flags():
+        if name in REPEATABLE:
+            p.add_argument(flag, action="append", default=[], dest=name, metavar="NAME=VALUE", help=hlp)
+            continue
         pre = f"{'|'.join(map(str, choices))}: " if choices else ""
         # choices are checked by Scenario (one BadInput line naming the value), not by argparse
         p.add_argument(flag, type=typ, default=default, dest=name, help=f"{pre}{hlp} (default {default:g})"
@@ -101,7 +114,10 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
 def _scenario(args) -> Scenario:
     import dataclasses
 
-    return Scenario(**{f.name: getattr(args, f.name) for f in dataclasses.fields(Scenario)})
+    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(Scenario)}
+    for name in REPEATABLE:
+        values[name] = ",".join(values[name])
+    return Scenario(**values)
 
 
 def cmd_model(args) -> int:

@@ -36,6 +36,8 @@ class RunLog:
     qp_iterations: np.ndarray
     converged: np.ndarray
     max_violation: np.ndarray
+    wave_hat: np.ndarray | None = None   # estimated [Z_wave, M_wave] (observers with a load model)
+    dist: np.ndarray | None = None       # the load states d^ the controller got (None: none)
     fallback: list = field(default_factory=list)
     observer_faults: list = field(default_factory=list)
     truncated: bool = False
@@ -58,7 +60,7 @@ def build_plant(sc: Scenario):
     if sc.waves_on:
         waves = WaveField(SeaState(Hs=sc.Hs, beta_deg=sc.beta_deg, N=sc.n_waves, seed=sc.seed), U=get_model(sc.plant, sc.Ts).U)
     plant = make_plant(sc.plant, Ts=sc.Ts, waves=waves, x0=sc.x0, max_angle_rad=sc.delta_max_rad,
-                       max_rate_rad_s=sc.rate_max_rad_s)
+                       max_rate_rad_s=sc.rate_max_rad_s, **plant_perturbation(sc))
     # The sensor noise stream is seeded apart from the waves so turning noise on
     # does not change the sea.
     sensors = Sensors(sigma_z=sc.sigma_z, sigma_theta=np.deg2rad(sc.sigma_theta_deg), seed=sc.seed + 1_000_003)
@@ -75,20 +77,37 @@ def _check_plant(plant) -> None:
         raise BadInput(f"plant {type(plant).__name__} lacks {', '.join(missing)} (see auv_dive_sim.physics.protocol.Plant)")
 
 
+def plant_perturbation(sc: Scenario) -> dict:
+    """make_plant options of --buoyancy-n, --fin-scale, --plant-coeff (the remus plant
+    only; the observer and controller keep the design model)."""
+    if sc.plant != "remus" or (sc.buoyancy_n == 0.0 and sc.fin_scale == 1.0 and not sc.plant_coeffs):
+        return {}
+    from dataclasses import replace
+
+    from auv_dive_msgs_py.model import RemusCoefficients
+
+    c = replace(RemusCoefficients(), **sc.coeffs)
+    c = replace(c, Z_delta_at_U=c.Z_delta_at_U * sc.fin_scale, M_delta_at_U=c.M_delta_at_U * sc.fin_scale)
+    W = c.W
+    return {"coeffs": c, "W": W, "B": W + sc.buoyancy_n}
+
+
 def build_observer(sc: Scenario):
     """The estimator of a scenario, or None for --observer truth."""
-    if sc.observer == "truth":
-        return None
-    from auv_dive_observer import make_observer
+    from auv_dive_observer.estimators import build_estimator
 
-    return make_observer(sc.observer, get_model(sc.plant, sc.Ts), method=sc.gain_method)
+    return build_estimator(sc)
 
 
 def build_controller(sc: Scenario):
-    from auv_dive_mpc import make_controller
+    """The controller alone (see build_control for the state-bias estimator of truth)."""
+    return build_control(sc)[0]
 
-    return make_controller(sc.controller, get_model(sc.plant, sc.Ts), tuning=sc.tuning,
-                           **sc.actuator_overrides)
+
+def build_control(sc: Scenario):
+    from auv_dive_mpc.disturbance import build_controller as _build
+
+    return _build(sc, **sc.actuator_overrides)
 
 
 def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
@@ -106,7 +125,8 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
     else:
         _check_plant(plant)
     observer = build_observer(sc)
-    controller = build_controller(sc)
+    controller, state_bias = build_control(sc)
+    has_load = getattr(observer, "load_model", None) is not None
     ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
     K = sc.steps
     Ts_ns = sc.Ts_ns
@@ -115,6 +135,7 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
         xhat=np.zeros((K, 4)), delta_cmd=np.zeros(K), delta=np.zeros(K), wave=np.zeros((K, 2)),
         solve_time_us=np.zeros(K), qp_iterations=np.zeros(K, int), converged=np.ones(K, bool),
         max_violation=np.zeros(K), sea_surface=np.zeros(K), z_ref_used=np.zeros(K),
+        wave_hat=np.full((K, 2), np.nan) if has_load else None,
     )
     if sink is not None:
         sink.reference(0, ref)
@@ -143,8 +164,22 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
             xhat = np.array(observer.update(y, u_prev), float)
             fault = getattr(observer, "last_fault", None)
         xhat[3] = pitch_as_transported(xhat[3])
+        d = None
+        if has_load:
+            d = observer.d
+            if sink is not None:
+                sink.disturbance_state(t_ns, observer.load_model.names, d)
+                sink.wave_estimate(t_ns, observer.load_estimate())
+            log.wave_hat[k] = observer.load_estimate()
+        elif state_bias is not None:
+            d = state_bias.update(xhat, u_prev)
         if sink is not None:
             sink.state_estimate(t_ns, xhat)
+        if d is not None:
+            if log.dist is None:
+                log.dist = np.full((K, len(d)), np.nan)
+            log.dist[k] = d
+        controller.set_disturbance(d)
         ref_k = ref if sc.depth_ref_rate <= 0 else np.array([sc.depth_reference(k * sc.Ts), ref[1]])
         res = controller.step(xhat, ref_k)
         u = float(res.delta)

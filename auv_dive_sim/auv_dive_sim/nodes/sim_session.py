@@ -28,6 +28,7 @@ import numpy as np
 
 from auv_dive_msgs_py import contract as C
 from auv_dive_msgs_py.errors import BadInput
+from auv_dive_msgs_py.loadmodel import load_model_for
 
 from ..faults import FaultSchedule, apply_measurement_fault
 
@@ -255,6 +256,9 @@ class SimSession:
         if mode == 'lockstep':
             n_loop = len([t for t in self.n_cmd_stamps if t < done * self.Ts_ns])
             expect.update({f'expect:{t}': n_loop for t in LOOP_TOPICS})
+            if self.sc.observer != 'truth' and load_model_for(self.sc) is not None:
+                # the observer's load topics (issue 14), one per answered sample
+                expect.update({f'expect:{t}': n_loop for t in (C.WAVE_ESTIMATE, C.DISTURBANCE_STATE)})
         values = {'complete': done == self.K, 'steps': done, 'timeouts': self.timeouts,
                   'retries': self.retries, 'wall_s': wall,
                   'steps_per_s': done / wall if wall > 0 else 0.0,
