@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from auv_dive_msgs_py.actuator import ActuatorGuard
 from auv_dive_msgs_py.contract import DIAG_OK, DIAG_WARN, Diagnostic
 from auv_dive_msgs_py.model import get_model
 from auv_dive_observer import MeasurementGate, make_observer
@@ -29,6 +30,9 @@ def fresh():
 
 def session(**kw):
     kw.setdefault("gate", MeasurementGate())
+    # The protocol tests feed arbitrary commands (0.05 rad in one step): an actuator that
+    # follows anything; the actuator model itself is tested in test_reliability2.py.
+    kw.setdefault("actuator", ActuatorGuard(0.01, max_angle_rad=10.0, max_rate_rad_s=1e9))
     return ObserverSession(fresh(), MODEL, TS_NS, **kw)
 
 

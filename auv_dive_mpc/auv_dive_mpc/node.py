@@ -74,6 +74,7 @@ class MpcNode(nc.AnsweringNode, Node):
             _, r = cv.reference_to_r(msg)
         except nc.BadInput as e:
             self.get_logger().warn(f'ignored reference: {e}')
+            self.session.on_malformed(C.REFERENCE, str(e))
             return
         warning = self.session.set_reference(r)
         if warning:

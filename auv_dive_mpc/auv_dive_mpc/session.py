@@ -25,6 +25,10 @@ every estimate):
 * a QP that did not converge or whose result violates the constraints: the
   core's fallback (clip to the input and rate box), reported with its status;
 * any other exception in the controller step: ERROR status, command held;
+* a rejected setpoint (non-finite, outside this controller's bounds or the
+  documented ranges, ``auv_dive_msgs_py.ranges``) or a malformed input
+  message: ignored (the previous setpoint stays) and said as a WARN
+  ('reference_rejected', 'malformed_message') with the next command;
 * started (or restarted after a kill) at t > 0: u(k-1) is the command the sim
   says it holds (its last 'held' value on /auv/sim/diagnostics,
   ``ctrl.reset(u_prev=...)``), else 0 (E14), and said so.  In a lockstep graph
@@ -42,6 +46,7 @@ import numpy as np
 from auv_dive_msgs_py.contract import (DIAG_ERROR, DIAG_OK, DIAG_WARN, UNOBSERVED_VARIANCE,
                                        Diagnostic, controller_diag_values, seconds_from_ns)
 from auv_dive_msgs_py.errors import BadInput
+from auv_dive_msgs_py.ranges import check_reference
 
 __all__ = ['MpcSession', 'Command', 'Diagnostic', 'is_uncorrected']
 
@@ -85,6 +90,8 @@ class MpcSession:
         self.last_t = None        # stamp of the last estimate answered
         self.coast_since = None   # stamp of the first of a run of uncorrected estimates
         self.sim_held = None      # the command the sim last said it holds (rad)
+        self.pending_faults = []  # (fault, note) of rejected inputs, said with the next command
+        self.malformed = 0        # malformed input messages ignored
 
     # --- inputs ---------------------------------------------------------------
     def on_sim_status(self, values: dict) -> None:
@@ -96,12 +103,24 @@ class MpcSession:
         """Take a new setpoint [z_ref, theta_ref]; returns why it was ignored, or None."""
         r = np.asarray(r, float)
         if not np.all(np.isfinite(r)):
-            return f'ignored non-finite reference {r.tolist()}'
-        try:
-            self.ref = self.ctrl.check_reference(r)   # the bounds of this controller's tuning
-        except BadInput as e:
-            return f'ignored reference: {e}'
-        return None
+            why = f'ignored non-finite reference {r.tolist()}'
+        else:
+            try:
+                r = self.ctrl.check_reference(r)   # the bounds of this controller's tuning
+                check_reference(float(r[0]), float(r[1]))   # the documented ranges (issue 12 item 10)
+            except BadInput as e:
+                why = f'ignored reference: {e}'
+            else:
+                self.ref = r
+                return None
+        self.pending_faults.append(('reference_rejected', f'{why}: keeping {self.ref.tolist()}'))
+        return why
+
+    def on_malformed(self, topic: str, reason: str) -> None:
+        """An input message that could not be converted (e.g. a foreign publisher's): counted, said."""
+        self.malformed += 1
+        self.pending_faults.append(('malformed_message', f'malformed {topic} ignored ({self.malformed} so far): '
+                                                         f'{reason}'))
 
     def on_estimate(self, t_ns: int, xhat, uncorrected: bool, now: float = 0.0) -> List[Output]:
         """Answer x^(t_ns) with u(t_ns) (``now``: wall seconds, for the join wait only)."""
@@ -135,6 +154,10 @@ class MpcSession:
         self.count += 1
         values['z_ref'] = float(self.ref[0])
         values['theta_ref'] = float(self.ref[1])
+        for f, note in self.pending_faults:
+            faults.append(f)
+            notes.append(note)
+        self.pending_faults.clear()
         if faults:
             values['fault'] = ','.join(faults)
             level = max(level, DIAG_WARN)

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, fields
 
 from .errors import BadInput, as_integer, as_number
 from .model import PRESETS, TS_PAPER
+from .ranges import in_range
 
 CASES = (1, 2, 3)
 OBSERVERS = ("nroo", "foo", "truth")
@@ -30,34 +31,21 @@ def _choice(name, v, choices):
     return v
 
 
-#: Documented ranges of the issue-13 options (closed intervals; exit 2 outside).
-Z0_RANGE_M = (-2.0, 100.0)          # initial depth: up to 2 m above the sea (drop tests) .. 100 m (REMUS 100 rating)
-THETA0_RANGE_DEG = (-45.0, 45.0)    # initial pitch
-RATE_MAX_RANGE_DEG_S = (0.5, 60.0)  # elevator slew rate (printed 5; servo fins reach ~60)
-DELTA_MAX_RANGE_DEG = (1.0, 45.0)   # elevator travel (printed 30; a fin stalls past ~45)
-DEPTH_REF_RATE_RANGE_M_S = (0.0, 1.0)  # 0 = off; REMUS dives at ~0.3-0.5 m/s at 1.5 m/s surge
-
-
-def _in_range(name, v, lo, hi, unit):
-    v = _finite(name, v)
-    if not (lo <= v <= hi):
-        raise BadInput(f"{name} {v:g} {unit} is outside the documented range [{lo:g}, {hi:g}] {unit}")
-    return v
-
-
 @dataclass(frozen=True)
 class Scenario:
     """Case 1 = no waves, Case 2 = waves (paper section 5.2), Case 3 = waves,
     starting at the reference depth (depth keeping).
 
-    Initial state and actuator (issue 13), ranges enforced (BadInput outside):
-    z0 (m, down) initial depth, in [-2, 100]; None = the case's start (0 for
+    Every field with a physical meaning has a documented range
+    (``ranges.RANGES``: setpoints, sizes, noise, initial state, actuator),
+    enforced here (BadInput outside); the issue-13 fields:
+    z0 (m, down) initial depth: None = the case's start (0 for
     cases 1 and 2, z_ref for case 3; case 3 with another z0 is an error).
-    theta0_deg (deg, nose up) initial pitch, in [-45, 45].
-    rate_max_deg_s (deg/s) elevator slew-rate limit, in [0.5, 60], and
-    delta_max_deg (deg) elevator angle limit, in [1, 45]: the plant's
+    theta0_deg (deg, nose up) initial pitch.
+    rate_max_deg_s (deg/s) elevator slew-rate limit and
+    delta_max_deg (deg) elevator angle limit: the plant's
     actuator AND the controller's constraints (defaults: the printed 5 and 30).
-    depth_ref_rate (m/s) ramped depth reference, in [0, 1]: 0 = off (a step
+    depth_ref_rate (m/s) ramped depth reference: 0 = off (a step
     to z_ref); > 0: the controller's depth reference moves from z0 toward
     z_ref at this rate (``depth_reference``).
     """
@@ -103,21 +91,18 @@ class Scenario:
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
         object.__setattr__(self, "n_waves", as_integer("n_waves", self.n_waves, lo=1))
         object.__setattr__(self, "seed", as_integer("seed", self.seed, lo=0))
+        for name in ("z_ref", "theta_ref_deg", "Hs", "n_waves", "duration", "sigma_z", "sigma_theta_deg"):
+            in_range(name, getattr(self, name))   # the documented ranges (ranges.py)
         if self.plant == "paper" and abs(self.Ts - TS_PAPER) > 1e-12:
             raise BadInput(f"Ts {self.Ts!r}: the paper plant is the printed model at Ts = {TS_PAPER}")
         z0 = self.z_ref if (self.z0 is None and case == 3) else (0.0 if self.z0 is None else self.z0)
-        z0 = _in_range("z0", z0, *Z0_RANGE_M, "m")
+        z0 = in_range("z0", z0)
         if case == 3 and z0 != self.z_ref:
             raise BadInput(f"case 3 starts at the reference depth z_ref = {self.z_ref:g} m, got z0 = {z0:g} m "
                            "(use case 2 with z0 for another start)")
         object.__setattr__(self, "z0", z0)
-        object.__setattr__(self, "theta0_deg", _in_range("theta0_deg", self.theta0_deg, *THETA0_RANGE_DEG, "deg"))
-        object.__setattr__(self, "rate_max_deg_s",
-                           _in_range("rate_max_deg_s", self.rate_max_deg_s, *RATE_MAX_RANGE_DEG_S, "deg/s"))
-        object.__setattr__(self, "delta_max_deg",
-                           _in_range("delta_max_deg", self.delta_max_deg, *DELTA_MAX_RANGE_DEG, "deg"))
-        object.__setattr__(self, "depth_ref_rate",
-                           _in_range("depth_ref_rate", self.depth_ref_rate, *DEPTH_REF_RATE_RANGE_M_S, "m/s"))
+        for name in ("theta0_deg", "rate_max_deg_s", "delta_max_deg", "depth_ref_rate"):
+            object.__setattr__(self, name, in_range(name, getattr(self, name)))
         if self.duration < self.Ts:
             raise BadInput(f"duration {self.duration!r} s is shorter than one sample ({self.Ts} s)")
 

@@ -1,11 +1,12 @@
-"""The measurement gate of the observer node (pure python): which y = [z, theta] it uses."""
+"""The gates of the observer node (pure python): which y = [z, theta] it uses (MeasurementGate),
+and which sample a (re)started observer may trust (RestartGate)."""
 from __future__ import annotations
 
 import math
 
 from auv_dive_msgs_py.errors import BadInput, as_integer, as_number
 
-__all__ = ['MeasurementGate']
+__all__ = ['MeasurementGate', 'RestartGate']
 
 
 class MeasurementGate:
@@ -65,3 +66,54 @@ class MeasurementGate:
                 return True, 'reacquired', True
         self._spikes = 0
         return True, None, False
+
+
+class RestartGate:
+    """Which sample a (re)started observer may trust (issue 12, item 8; E15).
+
+    An observer with no state initialises from one measurement (E15: w = q = 0)
+    and from then on gates every measurement against its own one-step
+    prediction.  If that first sample was an outlier (a spike while the node
+    restarted), every good sample after it looks like the outlier to the gate,
+    and the observer rejected them for ``reacquire_s`` (49 good measurements,
+    estimate 9.9 m against a true -0.05 m).
+
+    Rule: for ``window`` samples after an initialisation, two consecutive
+    rejected samples that agree with each other (within the measurement gate:
+    |dz| <= gate_depth, |dtheta| <= gate_pitch) outvote the single sample the
+    observer started from: the observer initialises again from the second of
+    them, i.e. from a gated, consistent pair, and the window starts again.  A
+    real vehicle moves millimetres per sample, a spike jumps by the gate or more,
+    so a good pair never disagrees and an outlier is never confirmed by its
+    successor unless it lasts two samples or more (then the estimate follows it
+    for that long and comes back two samples after it ends).  Pure Python.
+    """
+
+    def __init__(self, gate, window: int = 50):
+        self.gate = (float(gate[0]), float(gate[1]))
+        self.window = int(window)
+        self.left = 0          # samples of the window still to go (0 = inactive)
+        self.last_rejected = None
+
+    def initialised(self, y) -> None:
+        """The observer (re)started from measurement y."""
+        self.left = self.window
+        self.last_rejected = None
+
+    def _agree(self, a, b) -> bool:
+        return abs(a[0] - b[0]) <= self.gate[0] and abs(a[1] - b[1]) <= self.gate[1]
+
+    def wrong_init(self, y, accepted: bool, reason=None) -> bool:
+        """True: start again from y (it and the rejected sample before it agree, the start sample did not)."""
+        if self.left <= 0:
+            return False
+        self.left -= 1
+        y = (float(y[0]), float(y[1]))
+        if accepted or reason not in (None, 'spike_y') or not all(map(math.isfinite, y)):
+            self.last_rejected = None
+            return False
+        prev, self.last_rejected = self.last_rejected, y
+        if prev is not None and self._agree(prev, y):
+            self.initialised(y)
+            return True
+        return False

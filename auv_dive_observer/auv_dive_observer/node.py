@@ -53,7 +53,10 @@ def session_from_params(sc, mode: str, p: dict) -> ObserverSession:
         from auv_dive_observer import make_observer
         # The same call as auv_dive_sim.runner.build_observer.
         obs = make_observer(sc.observer, model, method=sc.gain_method)
-    return ObserverSession(obs, model, sc.Ts_ns, mode=mode, kind=sc.observer, gate=gate,
+    from auv_dive_msgs_py.actuator import ActuatorGuard
+    # the scenario's actuator, as the plant applies it (issue 12 item 3)
+    actuator = ActuatorGuard(sc.Ts, sc.delta_max_rad, sc.rate_max_rad_s)
+    return ObserverSession(obs, model, sc.Ts_ns, mode=mode, kind=sc.observer, gate=gate, actuator=actuator,
                            max_gap=int(round(nc.as_float('max_gap_s', p['max_gap_s'], positive=True) / Ts)),
                            u_wait_s=nc.as_float('u_wait_s', p['u_wait_s'], positive=True))
 
@@ -86,6 +89,7 @@ class ObserverNode(nc.AnsweringNode, Node):
             t_ns, u = cv.elevator_to_delta(msg)
         except nc.BadInput as e:
             self.get_logger().warn(f'ignored elevator command: {e}')
+            self._publish(self.session.on_malformed(C.ELEVATOR_CMD, str(e)))
             return
         self._publish(self.session.on_command(t_ns, u))
 

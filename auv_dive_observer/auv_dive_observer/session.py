@@ -36,7 +36,18 @@ estimate is still published for the sample):
   sample with the held command; a gap over ``max_gap`` samples re-initialises;
 * started (or restarted after a kill) at t > 0: the observer has no state and
   initialises from the first measurement it gets (E15: w = q = 0), said so
-  in the status of that sample.
+  in the status of that sample.  For ``reacquire_samples`` after any
+  initialisation a :class:`~auv_dive_observer.gate.RestartGate` lets two
+  consecutive rejected samples that agree with each other outvote the start
+  sample ('reinit_consistent_pair'): started on a spike, it re-initialises from
+  a gated, consistent pair instead of rejecting every good sample after it;
+* u(k-1) is the command the actuator applies
+  (:class:`~auv_dive_msgs_py.actuator.ActuatorGuard`, the plant's rate and
+  angle limits): a command it cannot follow is limited ('cmd_limited'), a
+  non-finite one holds the previous angle ('nonfinite_cmd');
+* a malformed input message (e.g. a JointState without the 'elevator' joint,
+  from a foreign publisher) is ignored and counted ('malformed_cmd', said
+  with the next estimate).
 
 An estimate not corrected by a measurement (a prediction) carries the
 unobserved variance (``contract.UNOBSERVED_VARIANCE``) on the diagonal of its
@@ -50,10 +61,11 @@ from typing import List, Optional, Union
 
 import numpy as np
 
+from auv_dive_msgs_py.actuator import ActuatorGuard
 from auv_dive_msgs_py.contract import (DIAG_OK, DIAG_WARN, UNOBSERVED_VARIANCE, Diagnostic,
                                        seconds_from_ns)
 
-from .gate import MeasurementGate
+from .gate import MeasurementGate, RestartGate
 
 __all__ = ['ObserverSession', 'Estimate', 'Diagnostic', 'COAST_COV']
 
@@ -84,7 +96,8 @@ class ObserverSession:
     """
 
     def __init__(self, obs, model, Ts_ns: int, *, mode: str = 'lockstep', kind: str = 'nroo',
-                 gate: Optional[MeasurementGate] = None, max_gap: int = 500, u_wait_s: float = 2.0):
+                 gate: Optional[MeasurementGate] = None, max_gap: int = 500, u_wait_s: float = 2.0,
+                 actuator: Optional[ActuatorGuard] = None):
         self.obs, self.model, self.Ts_ns = obs, model, int(Ts_ns)
         self.mode, self.kind = mode, kind
         self.truth = obs is None
@@ -100,6 +113,12 @@ class ObserverSession:
         self.count = 0            # estimates computed (retransmissions not counted)
         self.coast = 0            # estimates in a row not corrected by a measurement
         self.first = True         # nothing estimated yet by this process
+        # u(k-1) as the plant applied it (issue 12 item 3); default: the printed limits
+        self.actuator = actuator if actuator is not None else ActuatorGuard(self.Ts_ns / 1e9)
+        # a (re)start sample outvoted by a consistent pair (issue 12 item 8)
+        self.restart_gate = RestartGate(self.gate.gate, window=self.gate.reacquire_samples)
+        self.pending_faults = []  # (fault, note) of rejected inputs, said with the next estimate
+        self.malformed = 0        # malformed input messages ignored
 
     # --- inputs ---------------------------------------------------------------
     def on_command(self, t_ns: int, u: float) -> List[Output]:
@@ -114,6 +133,13 @@ class ObserverSession:
             for t in sorted(self.cmds)[:-CMDS_KEEP]:
                 del self.cmds[t]
         return self._drain()
+
+    def on_malformed(self, topic: str, reason: str) -> List[Output]:
+        """An input message that could not be converted: ignored, counted, said with the next estimate."""
+        self.malformed += 1
+        self.pending_faults.append(('malformed_cmd' if topic.endswith('elevator_cmd') else 'malformed_message',
+                                    f'malformed {topic} ignored ({self.malformed} so far): {reason}'))
+        return []
 
     def on_sim_status(self, t_ns: int, values: dict) -> List[Output]:
         """The sim's diagnostics values at t_ns: a 'cmd_timeout' names the command it held."""
@@ -185,6 +211,7 @@ class ObserverSession:
         """Dropped samples: predict through them on the held command (the answer to last_t)."""
         u_gap = self.cmds.get(self.last_t, self.u_last)
         for _ in range(gap):
+            u_gap, _ = self.actuator.apply(u_gap)   # the held command, as the actuator follows it
             self.obs.update(NAN2, u_gap)
         faults.append(f'gap_{gap}')
         notes.append(f'{gap} sample(s) missing before this one: predicted through with u = {u_gap:.6g} rad')
@@ -205,19 +232,34 @@ class ObserverSession:
             started = False
         elif gap > 0:
             u_prev = self._predict_gap(gap, faults, notes)
+        u_prev = self._applied(t_ns, started, u_prev, faults, notes)
+        for f, note in self.pending_faults:
+            faults.append(f)
+            notes.append(note)
+        self.pending_faults.clear()
         y_pred = None
         if started:
             x = self.obs.xhat
             if np.all(np.isfinite(x)):
                 y_pred = (self.model.C @ self.model.step(x, u_prev))
         accept, reason, reinit = self.gate.check(y, y_pred)
+        if not started or reinit:
+            self.restart_gate.initialised(y)
+        elif self.restart_gate.wrong_init(y, accept, reason):
+            # the start sample disagrees with two consistent later ones: it was the outlier
+            accept, reinit = True, True
+            self.gate.reset()
+            faults.append('reinit_consistent_pair')
+            notes.append('two consecutive rejected samples agree with each other, not with the start sample: '
+                         're-initialised from this one (E15)')
         if reason:
             faults.append(reason)
         if not accept:
             notes.append(f'measurement {reason[:-2].replace("_", "-")} (z = {y[0]:.6g} m, theta = {y[1]:.6g} rad) '
                          'rejected: predicting through it')
         if reinit:
-            notes.append('re-acquired after a run of rejections: re-initialised from this measurement (E15)')
+            if 'reinit_consistent_pair' not in faults:
+                notes.append('re-acquired after a run of rejections: re-initialised from this measurement (E15)')
             self.obs.reset()
         if self.first and t_ns > 0:
             faults.append('restart')
@@ -238,6 +280,17 @@ class ObserverSession:
         self.last_t = t_ns
         message = '; '.join(notes) if notes else (','.join(faults) if faults else None)
         return self._answer(t_ns, xhat, ','.join(faults) or None, u_prev=u_prev, message=message, cov=cov)
+
+    def _applied(self, t_ns, started, u_prev, faults, notes) -> float:
+        """u(k-1) as the actuator applied it (ActuatorGuard); a limited or non-finite command is said."""
+        if not started:
+            # no state: the plant's angle is 0 at t = 0, unknown after a restart
+            self.actuator.reset(0.0 if t_ns == 0 else None)
+        u_applied, fault = self.actuator.apply(u_prev)
+        if fault:
+            faults.append(fault)
+            notes.append(f'command {u_prev!r} rad is not what the actuator applies: using {u_applied:.6g} rad')
+        return u_applied
 
     # --- outputs ------------------------------------------------------------------
     def _answer(self, t_ns, xhat, fault, u_prev=None, message=None, cov=None) -> List[Output]:

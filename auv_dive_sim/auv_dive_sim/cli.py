@@ -14,6 +14,7 @@ import sys
 from auv_dive_msgs_py.errors import BadInput
 
 from auv_dive_msgs_py.model import PRESETS
+from auv_dive_msgs_py.ranges import RANGES, OutOfRange
 from auv_dive_msgs_py.scenario import CASES, CONTROLLERS, GAINS, OBSERVERS, TUNINGS, Scenario
 
 from .rundir import check_new_out as _check_out
@@ -51,11 +52,11 @@ SCENARIO_FLAGS = {
     "sigma_z": (None, "depth sensor noise std, m", None),
     "sigma_theta_deg": ("--sigma-theta", "pitch sensor noise std, deg", None),
     "observer_gain": (None, "auto = printed G with --tuning paper, synthesised otherwise", GAINS),
-    "z0": (None, "initial depth, m, in [-2, 100] (None: 0; case 3: the reference depth)", None),
-    "theta0_deg": (None, "initial pitch, deg, in [-45, 45]", None),
-    "rate_max_deg_s": (None, "elevator rate limit of plant and controller, deg/s, in [0.5, 60]", None),
-    "delta_max_deg": (None, "elevator angle limit of plant and controller, deg, in [1, 45]", None),
-    "depth_ref_rate": (None, "ramp the depth reference from z0 at this rate, m/s, in [0, 1] (0 = a step)", None),
+    "z0": (None, "initial depth, m (None: 0; case 3: the reference depth)", None),
+    "theta0_deg": (None, "initial pitch, deg", None),
+    "rate_max_deg_s": (None, "elevator rate limit of plant and controller, deg/s", None),
+    "delta_max_deg": (None, "elevator angle limit of plant and controller, deg", None),
+    "depth_ref_rate": (None, "ramp the depth reference from z0 at this rate, m/s (0 = a step)", None),
 }
 
 
@@ -80,6 +81,9 @@ def scenario_flags(cls=Scenario) -> list:
         flag = flag or f.metadata.get("flag") or "--" + f.name.replace("_", "-").lower()
         hlp = hlp or f.metadata.get("help") or f.name.replace("_", " ")
         choices = choices or f.metadata.get("choices")
+        if f.name in RANGES:   # the documented range, from the one table
+            lo, hi, unit = RANGES[f.name]
+            hlp = f"{hlp}, in [{lo:g}, {hi:g}]"
         typ = hints.get(f.name, str)
         args = [a for a in typing.get_args(typ) if a is not type(None)]
         if typing.get_origin(typ) in (typing.Union, getattr(__import__("types"), "UnionType", None)) and len(args) == 1:
@@ -101,7 +105,11 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
 def _scenario(args) -> Scenario:
     import dataclasses
 
-    return Scenario(**{f.name: getattr(args, f.name) for f in dataclasses.fields(Scenario)})
+    try:
+        return Scenario(**{f.name: getattr(args, f.name) for f in dataclasses.fields(Scenario)})
+    except OutOfRange as e:   # name the flag the user typed
+        flag = next((fl for fl, name, *_ in scenario_flags() if name == e.name), None)
+        raise BadInput(f"{flag}: {e}" if flag else str(e)) from None
 
 
 def cmd_model(args) -> int:

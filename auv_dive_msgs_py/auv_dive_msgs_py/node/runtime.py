@@ -1,4 +1,4 @@
-"""The run loop every node of the graph shares: SIGINT/SIGTERM as a flag, the entry
+"""The run loop every node of the graph shares: SIGINT/SIGTERM/SIGHUP as a flag, the entry
 point wrapper (BadInput -> exit 2), the wait for matched subscribers and the
 answering loop of the observer and MPC nodes.  rclpy is imported inside the
 functions that need it.
@@ -22,12 +22,12 @@ class Shutdown(Exception):
 
 
 class StopFlag:
-    """SIGINT/SIGTERM set a flag instead of raising KeyboardInterrupt anywhere,
+    """SIGINT/SIGTERM/SIGHUP (a closing terminal) set a flag instead of raising KeyboardInterrupt anywhere,
     so a node can finish what it is doing (close a bag, flush) and exit 0."""
 
     def __init__(self):
         self.signum: Optional[int] = None
-        for s in (signal.SIGINT, signal.SIGTERM):
+        for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             signal.signal(s, self._handler)
 
     def _handler(self, signum, frame):

@@ -83,8 +83,9 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     returncodes {role: rc}, wall_s, topics {topic: count} (from the bag),
     sim (the values of the sim's final 'complete' status: timeouts, retries,
     steps_per_s, and in real time the tick lateness).
-    Raises BadInput (a node rejected a parameter: its one line), or
-    RuntimeError (a node failed, or the run timed out; the logs are named).
+    Raises BadInput (a node rejected a parameter or found a foreign participant:
+    its one line; TimedOut past ``timeout_s``), or RuntimeError (a node failed;
+    the logs are named).
     """
     check_mode(mode)
     if not isinstance(sc, Scenario):
@@ -117,6 +118,8 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     if not os.path.isfile(os.path.join(stage.bag, 'metadata.yaml')):
         raise RuntimeError(f'the recorder left no complete bag (log {logs["recorder"]})')
     final_bag = stage.commit()
+    with open(logs['recorder'], 'a', encoding='utf-8') as log:   # it named the staging path
+        log.write(f'launcher: the complete bag was moved to {final_bag}\n')
     return {'mode': mode, 'steps': sc.steps, 'bag': final_bag, 'params_file': params, 'logs': logs,
             'returncodes': rcs, 'wall_s': wall, 'faults': str(sched), 'kills': run.injected,
             **_bag_facts(final_bag)}
@@ -183,6 +186,8 @@ class _GraphRun:
                     rc_sim = self.procs['sim'].wait(timeout=15.0)
                 except subprocess.TimeoutExpired:
                     rc_sim = None
+                if rc_sim == 2:   # e.g. a foreign participant found at the end: its one line
+                    P.check_exit(NODES['sim'][1], rc_sim, self.logs['sim'])
                 if rc_sim != 0:
                     raise RuntimeError(f'recorder stopped before the sim finished (logs in {self.log_dir})')
                 return
@@ -190,8 +195,8 @@ class _GraphRun:
                 P.stop(self.procs, ['recorder'], self.grace_s)  # it closes the bag on SIGINT
                 return
             if time.monotonic() > deadline:
-                raise RuntimeError(f'graph run timed out after {time.monotonic() - self.t0:.0f} s '
-                                   f'(logs in {self.log_dir})')
+                raise P.TimedOut(f'graph run timed out after {time.monotonic() - self.t0:.0f} s '
+                                 f'(--timeout; logs in {self.log_dir})')
 
     def _kill_announced(self):
         from ..faults import KILL_ROLE

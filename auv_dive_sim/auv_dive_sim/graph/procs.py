@@ -4,12 +4,19 @@
   ``ros2_shim.run_command`` (ament index lookup in a sourced-workspace
   environment), a RuntimeError naming `make build` if one is not built;
 * ``start``: its own session (a terminal's Ctrl-C reaches the caller, which
-  stops the nodes in order), stdout and stderr to the role's log;
+  stops the nodes in order), stdout and stderr to the role's log, and death
+  with the caller even if it is SIGKILLed: on Linux the child asks the kernel
+  (``prctl(PR_SET_PDEATHSIG, SIGTERM)``) for a SIGTERM when the thread that
+  started it ends; SIGTERM is what every node stops cleanly on (the recorder
+  closes its bag).  Elsewhere only the signal handlers below apply;
 * ``check_exit``: a node that exited with 2 said why in one ``exe: reason``
   line (BadInput); any other exit is a RuntimeError with the log's tail;
 * ``stop``: SIGINT, then SIGTERM after grace_s, then SIGKILL, waiting for each;
-* ``sigterm_as_interrupt``: a SIGTERM of the caller stops everything the same
-  way as Ctrl-C (through the callers' ``finally``).
+* ``sigterm_as_interrupt``: a SIGTERM or SIGHUP (a closing terminal) of the
+  caller stops everything the same way as Ctrl-C (through the callers'
+  ``finally``);
+* ``TimedOut``: an expected timeout (``--timeout``) is exit 2 with one line
+  saying it timed out, not an internal error.
 """
 from __future__ import annotations
 
@@ -17,6 +24,7 @@ import contextlib
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from typing import Dict, List, Optional, Sequence, Tuple
@@ -24,6 +32,14 @@ from typing import Dict, List, Optional, Sequence, Tuple
 from auv_dive_msgs_py.errors import BadInput
 
 from .ros2_shim import ShimError, run_command
+
+PR_SET_PDEATHSIG = 1
+#: Signals that mean "stop now, cleanly" to a command that owns processes (issue 12 item 6).
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
+class TimedOut(BadInput):
+    """A run hit its wall-clock limit (``--timeout``): exit 2, one line."""
 
 
 def node_env(extra: Optional[Dict[str, str]] = None) -> Dict[str, str]:
@@ -46,11 +62,42 @@ def commands(table: Dict[str, Tuple[str, str, Sequence[str]]], env: Dict[str, st
     return cmds
 
 
+def _libc_prctl():
+    try:
+        import ctypes
+        import ctypes.util
+
+        return ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+def _die_with(parent_pid: int, sig: int):
+    """preexec_fn of a child: ``sig`` when the parent's thread ends (Linux), at once if it already has."""
+    prctl = _libc_prctl()
+
+    def preexec():
+        if prctl is not None:
+            prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent_pid:   # the parent died between fork and prctl
+            os.kill(os.getpid(), sig)
+    return preexec
+
+
+def popen_kwargs(sig: int = signal.SIGTERM) -> dict:
+    """subprocess.Popen keyword arguments of a node process the caller owns (see the module doc)."""
+    kw = {'start_new_session': True}
+    if os.name == 'posix' and sys.platform.startswith('linux'):
+        kw['preexec_fn'] = _die_with(os.getpid(), sig)
+    return kw
+
+
 def start(argv: List[str], env: Dict[str, str], log_path: str, mode: str = 'w') -> subprocess.Popen:
     with open(log_path, mode, encoding='utf-8') as log:
-        # own session: a terminal's Ctrl-C reaches the caller, which stops them in order
+        # own session: a terminal's Ctrl-C reaches the caller, which stops them in order;
+        # PDEATHSIG: they die with the caller even if it is SIGKILLed (no orphans)
         return subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, start_new_session=True)
+                                stdin=subprocess.DEVNULL, **popen_kwargs())
 
 
 def stop(procs: Dict[str, subprocess.Popen], names: List[str], grace_s: float) -> None:
@@ -97,14 +144,14 @@ def check_exit(exe: str, rc: int, log_path: str, during: str = '') -> None:
 
 @contextlib.contextmanager
 def sigterm_as_interrupt():
-    """In the main thread, SIGTERM raises KeyboardInterrupt (so a ``finally`` stops the nodes)."""
-    prev = None
+    """In the main thread, SIGTERM and SIGHUP raise KeyboardInterrupt (so a ``finally`` stops the nodes)."""
+    prev = {}
     if threading.current_thread() is threading.main_thread():
         def _on_term(signum, frame):
             raise KeyboardInterrupt
-        prev = signal.signal(signal.SIGTERM, _on_term)
+        prev = {s: signal.signal(s, _on_term) for s in STOP_SIGNALS}
     try:
         yield
     finally:
-        if prev is not None:
-            signal.signal(signal.SIGTERM, prev)
+        for s, h in prev.items():
+            signal.signal(s, h)

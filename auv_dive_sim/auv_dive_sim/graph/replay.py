@@ -89,6 +89,7 @@ class ReplayPlan:
     roles: Tuple[str, ...]
     skipped_tail: int = 0                             # samples after the first incomplete one
     notes: List[str] = field(default_factory=list)
+    skipped_messages: Dict[str, int] = field(default_factory=dict)  # topic -> malformed / off-grid, left out
 
 
 def _input_topics(rerun: str, sc: Scenario) -> Tuple[str, ...]:
@@ -146,9 +147,15 @@ def load_plan(bag: str, rerun: str) -> ReplayPlan:
     by_topic: Dict[str, Dict[int, bytes]] = {t: {} for t in wanted}
     classes = {t: C.type_class(C.topic_type(t)) for t in wanted}
     refs: List[Tuple[int, bytes]] = []
+    skipped: Dict[str, int] = {}   # one hostile message must not stop the replay (issue 12 item 2)
     for topic, _type, _lt, _pt, data in B.read_bag(bag, topics=sorted(wanted & have)):
         msg = deserialize_message(data, classes[topic])
-        k = C.sample_index(_stamp_ns(topic, msg), Ts_ns)
+        try:
+            k = C.sample_index(_stamp_ns(topic, msg), Ts_ns)
+            _check_decodes(topic, msg)
+        except BadInput:
+            skipped[topic] = skipped.get(topic, 0) + 1
+            continue
         if topic == C.REFERENCE:
             refs.append((k, data))
         else:
@@ -167,12 +174,13 @@ def load_plan(bag: str, rerun: str) -> ReplayPlan:
         steps.append(k)
     if not steps:
         raise BadInput(f'bag {bag} holds no complete sample of {primary}')
-    skipped = len(ks) - len(steps)
+    skipped_tail = len(ks) - len(steps)
     if summary.get('truncated'):
-        notes.append('the source bag was cut short (no metadata.yaml or no MCAP summary): '
-                     'replaying its complete chunks')
+        notes.append('the source bag was cut short (no MCAP summary): replaying its complete chunks')
+    if skipped_tail:
+        notes.append(f'stopped at t = {steps[-1] * sc.Ts:.2f} s: the next {skipped_tail} sample(s) lack an input')
     if skipped:
-        notes.append(f'stopped at t = {steps[-1] * sc.Ts:.2f} s: the next {skipped} sample(s) lack an input')
+        notes.append('skipped malformed message(s): ' + ', '.join(f'{n} on {t}' for t, n in sorted(skipped.items())))
     from auv_dive_msgs_py import convert as cv
     recorded: Dict[str, Dict[int, object]] = {}
     for t in awaited:
@@ -187,7 +195,18 @@ def load_plan(bag: str, rerun: str) -> ReplayPlan:
     return ReplayPlan(bag=bag, rerun=rerun, scenario=sc, scenario_from_bag=from_bag, steps=steps,
                       inputs=inputs, references=refs, passthrough=passthrough, recorded=recorded,
                       source_truncated=bool(summary.get('truncated')), awaited=awaited, outputs=outputs,
-                      roles=roles, skipped_tail=skipped, notes=notes)
+                      roles=roles, skipped_tail=skipped_tail, notes=notes, skipped_messages=skipped)
+
+
+def _check_decodes(topic: str, msg) -> None:
+    """BadInput if a recorded message cannot be decoded the way the fresh nodes and report need."""
+    from auv_dive_msgs_py import convert as cv
+    if topic == C.ELEVATOR_CMD:
+        cv.elevator_to_delta(msg)
+    elif topic in (C.STATE_ESTIMATE, C.GROUND_TRUTH):
+        cv.odometry_to_x(msg)
+    elif topic == C.REFERENCE:
+        cv.reference_to_r(msg)
 
 
 # --- the player node (created in this process) ---------------------------------------
@@ -288,8 +307,8 @@ def run_replay(bag: str, rerun: str, out: Optional[str] = None, rate: Optional[f
     ``rate``: play speed (x real time) for rerun none (default 1); for a
     re-run an optional cap on the lockstep pace (default: as fast as the
     nodes answer).  Returns the summary also written to ``out/replay.json``.
-    Raises BadInput (bad bag/options: one line) or RuntimeError (a node
-    failed, the graph did not come up, a step timed out).
+    Raises BadInput (bad bag/options: one line; TimedOut past ``timeout_s``)
+    or RuntimeError (a node failed, the graph did not come up, a step timed out).
     """
     if rerun not in RERUN_MODES:
         raise BadInput(f"unknown --rerun {rerun!r} (choose from {', '.join(RERUN_MODES)})")
@@ -297,6 +316,8 @@ def run_replay(bag: str, rerun: str, out: Optional[str] = None, rate: Optional[f
         raise BadInput(f'--rate must be a positive number, got {rate!r}')
     if delay_s is None or not (np.isfinite(delay_s) and delay_s >= 0):
         raise BadInput(f'--delay must be >= 0, got {delay_s!r}')
+    if timeout_s is not None and not (np.isfinite(timeout_s) and timeout_s > 0):
+        raise BadInput(f'--timeout must be a positive number of seconds, got {timeout_s!r}')
     if rerun == 'none':
         return play_bag(bag, rate=1.0 if rate is None else rate, delay_s=delay_s, out=out)
     if not out:
@@ -413,7 +434,10 @@ def _wait_ready(player, procs, logs, refs, plan: ReplayPlan, ready_timeout_s, t_
         if not need:
             break
         _check_procs(procs, logs)
-        if time.monotonic() > min(t_ready, loop.deadline):
+        if time.monotonic() > loop.deadline:
+            raise P.TimedOut(f'replay timed out after {time.monotonic() - t_start:.0f} s before the fresh '
+                             f'node(s) were ready (--timeout; logs in {loop.log_dir})')
+        if time.monotonic() > t_ready:
             raise RuntimeError(f"fresh node(s) not ready after {time.monotonic() - t_start:.0f} s: "
                                f"waiting for {'; '.join(need)} (logs in {loop.log_dir})")
         player.spin(0.05)
@@ -497,7 +521,9 @@ def _await_outputs(player, procs, logs, plan: ReplayPlan, k, t_ns, step_inputs, 
                     loop.retries += 1
                     player.publish(topic, data, t_ns, record=False)
             t_retry = now + loop.retry_s
-        if now > t_fail or now > loop.deadline:
+        if now > loop.deadline:
+            raise P.TimedOut(f'replay timed out at t = {t_ns / 1e9:.3f} s (--timeout; logs in {loop.log_dir})')
+        if now > t_fail:
             late = [t for t in plan.awaited if k not in player.got[t]]
             raise RuntimeError(f"no {', '.join(late)} for t = {t_ns / 1e9:.3f} s within "
                                f"{loop.step_timeout_s:g} s (logs in {loop.log_dir})")
@@ -517,6 +543,7 @@ def _summary(plan: ReplayPlan, player, final_bag, loop: _Loop, procs, logs, para
         'source': os.path.abspath(plan.bag), 'rerun': plan.rerun, 'bag': final_bag,
         'scenario': sc.to_dict(), 'scenario_from_bag': plan.scenario_from_bag,
         'notes': plan.notes, 'source_truncated': plan.source_truncated,
+        'skipped_messages': plan.skipped_messages,
         'steps': n, 'first_t_s': plan.steps[0] * sc.Ts, 'skipped_tail': plan.skipped_tail,
         'wall_s': wall, 'steps_per_s': n / wall if wall > 0 else None, 'retries': loop.retries,
         'rate': loop.rate,

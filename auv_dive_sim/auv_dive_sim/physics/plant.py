@@ -60,7 +60,8 @@ one before issue 13 (the wave loads aside, which Wheeler stretching
 changes: see ``waves.py``).  The ``paper`` plant is eq. (5) as printed: the
 free surface acts on it only through the wave loads.
 
-Elevator actuator (both presets, SPEC s1 limits, E9): at each step the
+Elevator actuator (both presets, SPEC s1 limits, E9; the model is
+``auv_dive_msgs_py.actuator``, shared with the observer): at each step the
 applied angle moves toward the command by at most ``max_rate_rad_s * Ts`` and
 is clipped to +-``max_angle_rad``; it is then held over the whole step (zero
 order hold).  A non-finite command (NaN, inf) holds the previous angle and
@@ -76,6 +77,7 @@ import numbers
 
 import numpy as np
 
+from auv_dive_msgs_py import actuator
 from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.model import DELTA_MAX_RAD, DELTA_RATE_MAX_RAD_S, PRESETS, RemusCoefficients, check_positive, get_model
 
@@ -142,16 +144,15 @@ class _Plant:
         return self.x
 
     def actuate(self, delta_cmd) -> float:
-        """Applied elevator angle for a command: rate limit, then angle limit; non-finite -> hold."""
-        try:
-            cmd = float(delta_cmd)
-        except (TypeError, ValueError):
-            cmd = math.nan
+        """Applied elevator angle for a command: rate limit, then angle limit; non-finite -> hold.
+
+        The model is ``auv_dive_msgs_py.actuator`` (the observer node predicts with the same one).
+        """
+        cmd = actuator.as_command(delta_cmd)
         if not math.isfinite(cmd):
             self.faults += 1
             return self._delta
-        step = min(max(cmd - self._delta, -self._dmax), self._dmax)
-        return min(max(self._delta + step, -self.max_angle), self.max_angle)
+        return actuator.limit(self._delta, cmd, self.max_angle, self._dmax)
 
     def step(self, delta_cmd) -> np.ndarray:
         """Advance one Ts holding the (limited) command; returns the new true state."""
