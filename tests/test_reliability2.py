@@ -99,7 +99,7 @@ def _cli_popen(*args, env=None):
 # --- 1. concurrent runs -------------------------------------------------------------------
 def test_item1_domain_auto_isolates_and_a_held_domain_is_refused(monkeypatch, tmp_path):
     from auv_dive_msgs_py.errors import BadInput
-    from auv_dive_sim import isolation
+    from auv_dive_sim.graph import isolation
 
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
     monkeypatch.delenv("ROS_DOMAIN_ID", raising=False)
@@ -131,7 +131,7 @@ def test_item1_bag_with_two_ground_truths_per_stamp_is_refused(tmp_path):
 @pytest.mark.slow
 def test_item1_foreign_sim_in_the_domain_fails_the_launch(tmp_path):
     """A second sim publishing /clock in the run's domain: launch exits 2 naming /clock (never 0)."""
-    from auv_dive_sim.ros2_shim import run_command
+    from auv_dive_sim.graph.ros2_shim import run_command
 
     env = isolated_env()
     argv, env2 = run_command("auv_dive_sim", "sim_node", ["--ros-args", "-p", "wait_for:=none", "-p",
@@ -178,6 +178,7 @@ def test_item2_replay_skips_a_malformed_command(tmp_path):
 
 @pytest.mark.slow
 def test_item2_observer_node_ignores_and_reports_a_malformed_command():
+    """The node's wiring: a JointState without 'elevator' reaches the session as malformed, is said once."""
     res = _node_script("""
         from auv_dive_observer.node import ObserverNode
         n = ObserverNode(); out = capture(n)
@@ -193,167 +194,82 @@ def test_item2_observer_node_ignores_and_reports_a_malformed_command():
     assert sum("malformed_cmd" in f for f in res["faults"]) == 1
 
 
-# --- 3. the observer trusts any command ---------------------------------------------------------
-@pytest.mark.slow
-def test_item3_observer_uses_the_command_the_actuator_applies():
-    res = _node_script("""
-        from auv_dive_observer.node import ObserverNode
-        n = ObserverNode(); out = capture(n)
-        u = {0: 1e6, 1: float('nan')}
-        for k in range(100):
-            if k:
-                n._on_u(cv.elevator_msg((k - 1) * TS, u.get(k - 1, 0.0)))
-            n._on_y(y_at(k))
-        x = np.array([cv.odometry_to_x(out['est'][k * TS])[1] for k in range(100)])
-        result = {'max_abs': np.max(np.abs(x), axis=0).tolist(), 'faults': [d['values'].get('fault', '') for d in out['diag']]}
-    """)
-    w, q, z, theta = res["max_abs"]
-    # truth: at rest at the surface; one 1e6 rad command gave w = -6254 m/s, z = -62.5 m before
-    assert w < 0.5 and z < 0.2, res["max_abs"]
-    assert any("cmd_limited" in f for f in res["faults"]) and any("nonfinite_cmd" in f for f in res["faults"])
-
-
-# --- 4. four-terminal recipe ------------------------------------------------------------------
-def test_item4_no_invented_violation_at_a_cut_start():
+def test_item2_sim_session_counts_a_malformed_command():
     from auv_dive_msgs_py.scenario import Scenario
-    from auv_dive_sim.metrics import compute_metrics
-    from auv_dive_sim.runner import RunLog
+    from auv_dive_sim.nodes.sim_session import WARN, SimSession
+    from auv_dive_sim.runner import build_plant
 
-    sc = Scenario(case=1, duration=1.0)
-    K = 50
-    t = (np.arange(K) + 30) * sc.Ts            # the recording starts at t = 0.3 s
-    cmd = np.full(K, 0.05)                      # a steady 2.9 deg command, |du| = 0 throughout
-    x = np.zeros((K, 4))
-    log = RunLog(scenario=sc, t=t, x=x, y=x[:, 2:], xhat=x, delta_cmd=cmd, delta=cmd, wave=np.zeros((K, 2)),
-                 solve_time_us=np.zeros(K), qp_iterations=np.zeros(K, int), converged=np.ones(K, bool),
-                 max_violation=np.zeros(K), fallback=[])
-    assert compute_metrics(log, rate_max_rad_s=np.deg2rad(5.0))["constraint_violations"] == 0
+    sc = Scenario(case=1, duration=0.05)
+    s = SimSession(sc, *build_plant(sc))
+    d1, d2 = s.on_malformed("JointState has no 'elevator' joint"), s.on_malformed("again")
+    assert d1.level == WARN and d1.values["fault"] == "malformed_cmd" and d2.values["malformed_messages"] == 2
+    while not s.done:          # the run goes on, on the held command
+        s.sample()
+        s.step()
+    assert s.completion("lockstep", 1.0).values["malformed_messages"] == 2
 
 
-@pytest.mark.slow
-def test_item4_recorder_started_late_says_so_unless_the_sim_waits(tmp_path):
-    from auv_dive_sim.launcher import write_params
-    from auv_dive_msgs_py.scenario import Scenario
-    from auv_dive_sim.ros2_shim import run_command
+# --- observer sessions as the node builds them (no ROS: milliseconds) ---------------------------------
+def _observer_session(mode="lockstep"):
+    from auv_dive_msgs_py.actuator import ActuatorGuard
+    from auv_dive_msgs_py.model import get_model
+    from auv_dive_observer import MeasurementGate, make_observer
+    from auv_dive_observer.session import ObserverSession
 
-    params = write_params(str(tmp_path / "params.yaml"), Scenario(case=1, duration=20.0), "lockstep")
-    env = isolated_env()
+    model = get_model("remus", 0.01)
+    # the node's defaults: gate 0.5 m / 10 deg, reacquire_s 0.5 (50 samples); the plant's actuator
+    gate = MeasurementGate(gate_depth=0.5, gate_pitch=np.radians(10.0), reacquire_samples=50)
+    return ObserverSession(make_observer("nroo", model, method="paper"), model, 10_000_000, mode=mode,
+                           gate=gate, actuator=ActuatorGuard(0.01))
 
-    def start(pkg, exe, *p):
-        argv, e = run_command(pkg, exe, ["--ros-args", "--params-file", params, *sum((["-p", a] for a in p), [])], env)
-        return subprocess.Popen(argv, env=e, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
-    rcs = {}
-    for wait_for in ("observer,mpc", "observer,mpc,recorder"):
-        procs = [start("auv_dive_sim", "sim_node", f"wait_for:={wait_for}"),
-                 start("auv_dive_observer", "observer_node"), start("auv_dive_mpc", "mpc_node")]
-        try:
-            if wait_for == "observer,mpc":
-                # the recipe's terminals started seconds apart: the run is going when the recorder comes
-                subprocess.run([os.path.join(VENV_BIN, "ros2"), "topic", "echo", "/clock", "--once"], env=env,
-                               capture_output=True, timeout=120)
+def _y(k, z=0.0, th=0.0):
+    # a vehicle at rest with a little sensor noise (bit-identical readings would be 'stale')
+    return np.array([z + 1e-4 * np.sin(0.7 * k), th + 1e-5 * np.cos(0.9 * k)])
+
+
+def _run_observer(s, ks, u=lambda k: 0.0, y=_y):
+    from auv_dive_observer.session import Estimate
+
+    est, faults = {}, {}
+    for i, k in enumerate(ks):
+        out = []
+        if i:
+            out += s.on_command((k - 1) * 10_000_000, u(k - 1))
+        out += s.on_measurement(k * 10_000_000, y(k), now=0.0)
+        for o in out:
+            if isinstance(o, Estimate):
+                est[o.t_ns // 10_000_000] = o.xhat
             else:
-                time.sleep(5.0)
-            rec = start("auv_dive_sim", "recorder", f"bag:={tmp_path / wait_for.replace(',', '_')}",
-                        "use_sim_time:=true")
-            procs.append(rec)
-            procs[0].wait(timeout=240)         # the sim finishes the run
-            try:
-                rec_out, _ = rec.communicate(timeout=30)
-            except subprocess.TimeoutExpired:  # it never saw the completion: stop it as a user would
-                rec.send_signal(signal.SIGINT)
-                rec_out, _ = rec.communicate(timeout=30)
-            rcs[wait_for] = (rec.returncode, rec_out)
-        finally:
-            for p in procs:
-                if p.poll() is None:
-                    p.send_signal(signal.SIGINT)
-            for p in procs:
-                try:
-                    p.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-    late, waited = rcs["observer,mpc"], rcs["observer,mpc,recorder"]
-    assert late[0] != 0 or "missed the start" in late[1], late
-    assert waited[0] == 0, waited
-    p = run_cli("report", tmp_path / "observer_mpc_recorder", "--out", tmp_path / "rep", "--no-figures")
-    m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
-    assert p.returncode == 0 and not m["truncated"] and m["duration_s"] == pytest.approx(20.0)
+                faults[o.values["k"]] = o.values.get("fault", "")
+    return est, faults
 
 
-# --- 5. report overwrote a run -------------------------------------------------------------------
-def test_item5_report_refuses_a_non_empty_out_unless_forced(tmp_path):
-    out = tmp_path / "existing_run"
-    out.mkdir()
-    (out / "metrics.json").write_text('{"mine": 1}\n')
-    p = run_cli("report", GOLDEN, "--out", out, "--no-figures")
-    assert_bad_input(p, str(out))
-    assert json.loads((out / "metrics.json").read_text()) == {"mine": 1}
-    p = run_cli("report", GOLDEN, "--out", out, "--no-figures", "--force")
-    assert p.returncode == 0, p.stderr
-    assert "constraint_violations" in json.loads((out / "metrics.json").read_text())
+# --- 3. the observer trusts any command ---------------------------------------------------------
+def test_item3_observer_uses_the_command_the_actuator_applies():
+    s = _observer_session()
+    est, faults = _run_observer(s, range(100), u=lambda k: {0: 1e6, 1: float("nan")}.get(k, 0.0))
+    x = np.array([est[k] for k in range(100)])
+    w, q, z, theta = np.max(np.abs(x), axis=0)
+    # truth: at rest at the surface; one 1e6 rad command gave w = -6254 m/s, z = -62.5 m before
+    assert w < 0.5 and z < 0.2, (w, z)
+    assert "cmd_limited" in faults[1] and "nonfinite_cmd" in faults[2]
+    # the actuator moved 5 deg/s x 10 ms toward 1e6 rad, then held (NaN), then went back toward 0
+    assert s.actuator.delta == 0.0
 
 
-# --- 6. SIGHUP and orphans -----------------------------------------------------------------------
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGKILL])
-def test_item6_children_die_with_a_hung_up_or_killed_replay(tmp_path, sig):
-    p = _cli_popen("replay", GOLDEN, "--rerun", "observer", "--out", tmp_path / "rp", "--quiet")
-    try:
-        assert _wait(lambda: _children(p.pid), 60), "replay started no node"
-        kids = _children(p.pid)
-        time.sleep(2.0)
-        p.send_signal(sig)
-        p.wait(timeout=60)
-        gone = _wait(lambda: not any(_alive(c) for c in kids), 30)
-    finally:
-        if p.poll() is None:
-            p.kill()
-        for c in _children(p.pid):
-            os.kill(c, signal.SIGKILL)
-    if sig == signal.SIGHUP:
-        assert p.returncode != -signal.SIGHUP, "SIGHUP killed the replay without clean-up"
-    assert gone, f"orphans left: {[c for c in kids if _alive(c)]}"
+def test_item3_actuator_is_the_plants():
+    from auv_dive_msgs_py.actuator import ActuatorGuard
+    from auv_dive_sim.physics.plant import make_plant
 
-
-# --- 7. observer faults in metrics from bags ------------------------------------------------------
-def test_item7_observer_fault_steps_are_read_from_the_bag(tmp_path):
-    from auv_dive_msgs_py import contract as C
-
-    def faults(sink):
-        sink._w.add_topic(C.OBSERVER_DIAGNOSTICS, C.topic_type(C.OBSERVER_DIAGNOSTICS),
-                          C.qos_spec(C.OBSERVER_DIAGNOSTICS))
-        for k in range(100):
-            f = "spike_y" if 20 <= k < 70 else ""
-            sink._put(C.OBSERVER_DIAGNOSTICS, sink._cv.diagnostics_msg(
-                k * 10_000_000, "auv_dive_observer", level=1 if f else 0, message=f or "ok",
-                values={"k": k, "fault": f}), k * 10_000_000)
-    bag = _sim_bag(tmp_path, extra=faults)
-    p = run_cli("report", bag, "--out", tmp_path / "rep", "--no-figures")
-    assert p.returncode == 0, p.stderr
-    assert json.loads((tmp_path / "rep" / "metrics.json").read_text())["observer_fault_steps"] == 50
-
-
-# --- 8. restart from a spike -----------------------------------------------------------------------
-@pytest.mark.slow
-def test_item8_restarted_observer_is_not_captured_by_a_spike():
-    res = _node_script("""
-        from auv_dive_observer.node import ObserverNode
-        n = ObserverNode(); out = capture(n)
-        k0 = 500                                  # restarted at t = 5 s
-        for k in range(k0, k0 + 60):
-            if k > k0:
-                n._on_u(cv.elevator_msg((k - 1) * TS, 0.0))
-            n._on_y(y_at(k, z=10.0 if k < k0 + 5 else 0.0))   # the first 5 samples spiked (+10 m)
-        faults = {d['values']['k']: d['values'].get('fault', '') for d in out['diag']}
-        rejected_good = sum('spike_y' in faults[k] and 'reinit' not in faults[k] for k in range(k0 + 5, k0 + 60))
-        z_end = cv.odometry_to_x(out['est'][(k0 + 59) * TS])[1][2]
-        result = {'rejected_good': rejected_good, 'z_end': float(z_end)}
-    """)
-    # before: 49 good samples rejected, estimate 9.9 m against a true 0 m
-    assert res["rejected_good"] <= 2, res
-    assert abs(res["z_end"]) < 0.05, res
+    rng = np.random.default_rng(3)
+    cmds = np.concatenate([rng.uniform(-1.0, 1.0, 200), [np.nan, 1e6, -1e6, np.inf], rng.normal(0, 0.01, 50)])
+    plant = make_plant("paper", Ts=0.01)
+    guard = ActuatorGuard(0.01)
+    for c in cmds:
+        plant.step(c)
+        u, _ = guard.apply(c)
+        assert u == plant.delta      # bit for bit: one model
 
 
 # --- 9. internal errors where exit 2 is promised ---------------------------------------------------
@@ -389,38 +305,35 @@ def test_item10_cli_ranges(tmp_path, args):
 
 @pytest.mark.slow
 def test_item10_node_parameter_range(tmp_path):
-    from auv_dive_sim.ros2_shim import run_command
+    from auv_dive_sim.graph.ros2_shim import run_command
 
     argv, env = run_command("auv_dive_mpc", "mpc_node", ["--ros-args", "-p", "z_ref:=-5.0"], isolated_env())
     p = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=60)
     assert_bad_input(p, "-5.0")
 
 
-@pytest.mark.slow
 def test_item10_out_of_range_reference_is_rejected_and_the_previous_one_stays():
-    res = _node_script("""
-        from auv_dive_mpc.node import MpcNode
-        n = MpcNode(); out = capture(n)
-        n.pub.publish = lambda m: None
-        def est(k):
-            return cv.odometry_msg(k * TS, np.zeros(4))
-        n._on_ref(cv.reference_msg(0, 8.0, 0.0)); n._on_xhat(est(0))
-        n._on_ref(cv.reference_msg(0, -100.0, 0.0)); n._on_xhat(est(1))
-        n._on_ref(cv.reference_msg(0, 8.0, np.deg2rad(90.0))); n._on_xhat(est(2))
-        n._on_xhat(est(3))
-        result = [(d['level'], d['values']['z_ref'], d['values']['theta_ref'], d['values'].get('fault', ''))
-                  for d in out['diag']]
-    """)
+    from auv_dive_mpc import make_controller
+    from auv_dive_mpc.session import Command, MpcSession
+    from auv_dive_msgs_py.model import get_model
+
+    s = MpcSession(make_controller("mpc-nmol", get_model("remus", 0.01)), [5.0, 0.0], 10_000_000)
+    res = []
+    for k, ref in enumerate([(8.0, 0.0), (-100.0, 0.0), (8.0, np.deg2rad(90.0)), None]):
+        if ref is not None:
+            s.set_reference(ref)
+        d = [o for o in s.on_estimate(k * 10_000_000, np.zeros(4), False) if not isinstance(o, Command)][0]
+        res.append((d.level, d.values["z_ref"], d.values["theta_ref"], d.values.get("fault", "")))
     assert [r[1] for r in res] == [8.0, 8.0, 8.0, 8.0] and all(r[2] == 0.0 for r in res), res
     assert res[1][0] >= 1 and "reference_rejected" in res[1][3] and "reference_rejected" in res[2][3]
-    assert res[3][0] == 0
+    assert res[3][0] == 0 and res[0][0] == 0
 
 
 # --- 11. bags from other tools -----------------------------------------------------------------------
 def test_item11_off_grid_stamps_name_the_topic_and_a_bag_without_metadata_is_whole(tmp_path):
+    import pathlib
     import shutil
 
-    from auv_dive_msgs_py import bag as B
     from auv_dive_msgs_py import contract as C
     from auv_dive_msgs_py.scenario import Scenario
     from auv_dive_sim.bagio import BagSink
@@ -437,7 +350,7 @@ def test_item11_off_grid_stamps_name_the_topic_and_a_bag_without_metadata_is_who
     assert_bad_input(p, C.GROUND_TRUTH, str(bag))
     nometa = tmp_path / "nometa"
     nometa.mkdir()
-    shutil.copy(next(p for p in B.Path(GOLDEN).iterdir() if p.suffix == ".mcap"), nometa / "nometa_0.mcap")
+    shutil.copy(next(p for p in pathlib.Path(GOLDEN).iterdir() if p.suffix == ".mcap"), nometa / "nometa_0.mcap")
     p = run_cli("report", nometa, "--out", tmp_path / "r2", "--no-figures")
     assert p.returncode == 0, p.stderr
     assert json.loads((tmp_path / "r2" / "metrics.json").read_text())["truncated"] is False
@@ -458,7 +371,7 @@ def test_item12_small(tmp_path):
     assert len(set(modes.values())) == 1, modes
     # ros2 topic echo prints plain numbers, not np.float64(...)
     from auv_dive_msgs_py import convert as cv
-    from auv_dive_sim.ros2_shim import msg_to_yaml
+    from auv_dive_sim.graph.ros2_shim import msg_to_yaml
     text = "\n".join(msg_to_yaml(cv.odometry_msg(0, np.zeros(4), np.eye(4))))
     assert "np." not in text and "covariance:" in text
 

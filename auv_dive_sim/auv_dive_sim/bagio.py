@@ -136,7 +136,17 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
       from the stamps and the duration from the samples found; the RunLog then
       says so in ``scenario_note`` (``scenario_from_bag`` False) and
       ``truncated`` only reflects the file's state;
-    * missing topics or topics of the wrong type raise BadInput naming them.
+    * missing topics or topics of the wrong type raise BadInput naming them;
+    * one hostile or broken message never makes the run unanalysable: a
+      message that cannot be decoded, or a stamp off the sample grid, is
+      skipped and counted (``skipped_messages``: {topic: {"malformed" |
+      "off_grid" | "conflicting": n}}); most of a topic off the grid (another
+      tool's timing) is BadInput naming the bag and the topic;
+    * a stamp holding two different values on the sim's own topics (ground
+      truth, measurement: a second run in the same ROS domain) is BadInput:
+      such a bag is not a run;
+    * the observer's diagnostics with a fault are read into
+      ``observer_faults`` (metrics' observer_fault_steps), as the runner logs them.
     """
     ensure_ros_env()
     from auv_dive_msgs_py import bag as B
@@ -155,44 +165,59 @@ def log_from_bag(bag_dir: str, scenario: Scenario | None = None):
         from_bag = scenario is not None
     # Messages by stamp first; the sample grid needs the scenario's Ts, which
     # a bag without a scenario record only tells through its stamps.
-    raw = _values_by_stamp(bag_dir, [t for t in RECORDED if t in have])
+    skipped = SkipCounter()
+    raw = _values_by_stamp(bag_dir, [t for t in RECORDED if t in have], skipped)
+    skipped.check_conflicts(bag_dir)
     if scenario is None:
         scenario = _scenario_from_stamps(raw)
         note = f"{note}: using the defaults"
-    log = _runlog(raw, scenario, bag_dir, summary, from_bag)
+    log = _runlog(raw, scenario, bag_dir, summary, from_bag, skipped)
     # Where the scenario came from, for `report` to say (RunLog has no field for it).
     log.scenario_from_bag = from_bag
     log.scenario_note = note
+    log.skipped_messages = skipped.counts
+    if C.OBSERVER_DIAGNOSTICS in have:   # the observer's own fault reports (issue 12 item 7)
+        ks = set(np.round(log.t / scenario.Ts).astype(int).tolist())
+        log.observer_faults = observer_faults_from_bag(bag_dir, scenario.Ts_ns, ks)
     return log
 
 
-def _values_by_stamp(bag_dir: str, topics) -> dict:
-    """{topic: {t_ns: value}} of the recorded topics, the first copy of each stamp."""
+def _values_by_stamp(bag_dir: str, topics, skipped: "SkipCounter") -> dict:
+    """{topic: {t_ns: value}} of the recorded topics, the first copy of each stamp (malformed ones skipped)."""
     from auv_dive_msgs_py import bag as B
-    from auv_dive_msgs_py import convert as cv
 
     raw: dict[str, dict[int, object]] = {t: {} for t in RECORDED}
     for topic, _type, _log_ns, _pub_ns, msg in B.read_messages(bag_dir, topics=topics):
-        if topic == C.GROUND_TRUTH or topic == C.STATE_ESTIMATE:
-            t_ns, v = cv.odometry_to_x(msg)
-        elif topic == C.MEASUREMENT:
-            try:
-                t_ns, v = cv.measurement_to_y(msg)
-            except BadInput:  # an injected or failed sensor: NaN pitch quaternion
-                t_ns, v = cv.header_ns(msg), np.array([msg.pose.pose.position.z, np.nan])
-        elif topic == C.ELEVATOR_CMD:
-            t_ns, v = cv.elevator_to_delta(msg)
-        elif topic == C.WAVE_WRENCH:
-            t_ns, v = cv.wave_wrench_to_w(msg)
-        elif topic == C.SEA_SURFACE:
-            t_ns, v = cv.sea_surface_to_z(msg)
-        elif topic == C.MPC_DIAGNOSTICS:
-            t_ns = cv.header_ns(msg)
-            v = cv.diagnostics_to_dict(msg)
-        else:
+        try:
+            got = _decode(topic, msg)
+        except BadInput:   # one hostile or broken message must not make the run unanalysable
+            skipped.add(topic, "malformed")
             continue
-        raw[topic].setdefault(t_ns, v)  # the first copy of a stamp (a retransmission repeats it)
+        if got is not None:
+            skipped.keep(raw[topic], topic, *got)  # the first copy of a stamp (a retransmission repeats it)
     return raw
+
+
+def _decode(topic: str, msg):
+    """(t_ns, value) of a recorded message, None for a topic not read; BadInput if it cannot be decoded."""
+    from auv_dive_msgs_py import convert as cv
+
+    if topic == C.GROUND_TRUTH or topic == C.STATE_ESTIMATE:
+        return cv.odometry_to_x(msg)
+    if topic == C.MEASUREMENT:
+        try:
+            return cv.measurement_to_y(msg)
+        except BadInput:  # an injected or failed sensor: NaN pitch quaternion
+            return cv.header_ns(msg), np.array([msg.pose.pose.position.z, np.nan])
+    if topic == C.ELEVATOR_CMD:
+        return cv.elevator_to_delta(msg)
+    if topic == C.WAVE_WRENCH:
+        return cv.wave_wrench_to_w(msg)
+    if topic == C.SEA_SURFACE:
+        return cv.sea_surface_to_z(msg)
+    if topic == C.MPC_DIAGNOSTICS:
+        return cv.header_ns(msg), cv.diagnostics_to_dict(msg)
+    return None
 
 
 def _scenario_from_stamps(raw: dict) -> Scenario:
@@ -206,13 +231,12 @@ def _scenario_from_stamps(raw: dict) -> Scenario:
         return Scenario(duration=max(n, 1) * Scenario.Ts)
 
 
-def _runlog(raw: dict, scenario: Scenario, bag_dir: str, summary: dict, from_bag: bool):
+def _runlog(raw: dict, scenario: Scenario, bag_dir: str, summary: dict, from_bag: bool, skipped: "SkipCounter"):
     """The RunLog of the samples present on ground truth, estimate and command, in order."""
     from .runner import RunLog
 
     Ts_ns = scenario.Ts_ns
-    rows: dict[str, dict[int, object]] = {
-        t: {C.sample_index(t_ns, Ts_ns): v for t_ns, v in raw[t].items()} for t in RECORDED}
+    rows = {t: skipped.on_grid(raw[t], t, Ts_ns, bag_dir) for t in RECORDED}
     # Samples present on all three essential topics, in order.
     ks = sorted(set(rows[C.GROUND_TRUTH]) & set(rows[C.STATE_ESTIMATE]) & set(rows[C.ELEVATOR_CMD]))
     if not ks:
@@ -242,6 +266,85 @@ def _runlog(raw: dict, scenario: Scenario, bag_dir: str, summary: dict, from_bag
         fallback=[(k, v["fallback"]) for k, v in zip(ks, values) if v.get("fallback")],
         truncated=truncated, sea_surface=sea,
     )
+
+
+class SkipCounter:
+    """What log_from_bag leaves out, per topic: ``counts`` = {topic: {"malformed"|"conflicting"|"off_grid": n}}.
+
+    A second copy of a stamp with other contents is a conflict: on the sim's
+    own topics (ground truth, measurement) it means two publishers, e.g. a
+    second run in the same ROS domain, and the bag is refused (BadInput).
+    """
+
+    FATAL = (C.GROUND_TRUTH, C.MEASUREMENT)
+
+    def __init__(self):
+        self.counts: dict[str, dict[str, int]] = {}
+        self.worst: dict[str, float] = {}
+
+    def add(self, topic: str, kind: str, n: int = 1) -> None:
+        by_kind = self.counts.setdefault(topic, {})
+        by_kind[kind] = by_kind.get(kind, 0) + n
+
+    def keep(self, by_stamp: dict, topic: str, t_ns: int, v) -> None:
+        """Keep the first copy of a stamp; a later copy with other contents is counted as a conflict."""
+        if t_ns not in by_stamp:
+            by_stamp[t_ns] = v
+            return
+        old = by_stamp[t_ns]
+        if isinstance(v, np.ndarray) or isinstance(old, np.ndarray):
+            a, b = np.asarray(old, float), np.asarray(v, float)
+            if a.shape == b.shape and np.array_equal(a, b, equal_nan=True):
+                return
+            d = float(np.nanmax(np.abs(a - b))) if a.shape == b.shape else float("inf")
+            self.worst[topic] = max(self.worst.get(topic, 0.0), d if np.isfinite(d) else float("inf"))
+        elif old == v:
+            return
+        self.add(topic, "conflicting")
+
+    def check_conflicts(self, bag_dir) -> None:
+        for t in self.FATAL:
+            n = self.counts.get(t, {}).get("conflicting", 0)
+            if n:
+                raise BadInput(f"bag {bag_dir}: {n} stamp(s) on {t} carry two different values (up to "
+                               f"{self.worst.get(t, float('nan')):.3g} apart): a second publisher was on the topic "
+                               "(another run in the same ROS domain?); the run is not analysable")
+
+    def on_grid(self, by_stamp: dict, topic: str, Ts_ns: int, bag_dir) -> dict:
+        """{k: v} of the stamps on the sample grid; off-grid ones skipped, or BadInput if most are off it."""
+        rows, off = {}, []
+        for t_ns, v in by_stamp.items():
+            k, r = divmod(int(t_ns), int(Ts_ns))
+            if r:
+                off.append(t_ns)
+            else:
+                rows[k] = v
+        if off:
+            if len(off) * 2 > len(by_stamp):
+                raise BadInput(f"bag {bag_dir}: {len(off)} of {len(by_stamp)} stamps on {topic} are off the "
+                               f"Ts = {Ts_ns / 1e9:g} s sample grid (the first at {min(off)} ns): not a lockstep "
+                               "auv-dive recording")
+            self.add(topic, "off_grid", len(off))
+        return rows
+
+
+def observer_faults_from_bag(bag_dir: str, Ts_ns: int, ks: set) -> list:
+    """[(k, fault)] of the observer's diagnostics with a fault at the samples ``ks``, one per sample."""
+    from auv_dive_msgs_py import bag as B
+    from auv_dive_msgs_py import convert as cv
+
+    out = {}
+    for _topic, _type, _l, _p, msg in B.read_messages(bag_dir, topics=[C.OBSERVER_DIAGNOSTICS]):
+        try:
+            d = cv.diagnostics_to_dict(msg)
+            t_ns = cv.header_ns(msg)
+        except BadInput:
+            continue
+        fault = d.get("values", {}).get("fault")
+        k, r = divmod(int(t_ns), int(Ts_ns))
+        if fault and not r and k in ks:
+            out.setdefault(k, str(fault))
+    return sorted(out.items())
 
 
 def applied_elevator(cmd: np.ndarray, scenario: Scenario) -> np.ndarray:

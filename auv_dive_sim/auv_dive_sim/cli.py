@@ -140,6 +140,24 @@ def cmd_observer_gain(args) -> int:
     return 0
 
 
+#: The run directory of the command running now (said when it is interrupted).
+_RUN_OUT: list = []
+#: The ROS domain claims of this process (held until it ends).
+_CLAIMS: list = []
+
+
+def _claim_domain(args) -> None:
+    """Hold this run's ROS domain (graph/isolation.py: auto = ROS_DOMAIN_ID if set, else a free one), say it."""
+    from .graph.isolation import claim_domain
+
+    claim = claim_domain(args.domain_id)
+    _CLAIMS.append(claim)
+    os.environ["ROS_DOMAIN_ID"] = str(claim.domain)   # every node and the player inherit it
+    if not getattr(args, "quiet", False):
+        # stdout: stderr is kept for the one-line error of a run that fails
+        print(f"auv-dive: ROS domain {claim.domain} (ROS_DOMAIN_ID={claim.domain} to watch it)", flush=True)
+
+
 def _summary(metrics: dict) -> str:
     """One line of the headline metrics of a run."""
     d = metrics["depth"]
@@ -153,6 +171,7 @@ def _summary(metrics: dict) -> str:
 def cmd_simulate(args) -> int:
     sc = _scenario(args)
     out = _check_out(args.out)
+    _RUN_OUT[:] = [out]
     from .session import run_inprocess
 
     metrics = run_inprocess(sc, out, figures=not args.no_figures)
@@ -178,6 +197,8 @@ def cmd_launch(args) -> int:
     cmd_timeout = as_float("--cmd-timeout", CMD_TIMEOUT_S if args.cmd_timeout is None else args.cmd_timeout,
                            positive=True)
     out = check_out_dir(_check_out(args.out))
+    _RUN_OUT[:] = [out]
+    _claim_domain(args)
     metrics = run_graph_session(sc, out, mode=args.mode, figures=not args.no_figures, timeout_s=args.timeout,
                           faults=faults, cmd_timeout_s=cmd_timeout)
     if not args.quiet:
@@ -194,12 +215,13 @@ def cmd_report(args) -> int:
 
     if not os.path.exists(args.bag):
         raise BadInput(f"no such bag: {args.bag}")
-    out = os.path.abspath(args.out)
-    os.makedirs(out, exist_ok=True)
+    # never overwrite a run silently (issue 12 item 5)
+    out = _check_out(args.out, force=args.force, hint=" (--force replaces its metrics.json and figures)")
     log = log_from_bag(args.bag)
     metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(log.scenario))
     # Where the scenario came from (the bag's record, or defaults and why).
     metrics["scenario_from_bag"] = bool(getattr(log, "scenario_from_bag", True))
+    metrics["skipped_messages"] = getattr(log, "skipped_messages", {})   # malformed, off the grid: left out
     if getattr(log, "scenario_note", ""):
         metrics["scenario_note"] = log.scenario_note
     write_json_atomic(os.path.join(out, "metrics.json"), metrics)
@@ -218,6 +240,8 @@ def cmd_replay(args) -> int:
     if args.rerun not in RERUN_MODES:
         raise BadInput(f"unknown --rerun {args.rerun!r} (choose from {', '.join(RERUN_MODES)})")
     out = _check_out(args.out) if args.out and args.rerun != "none" else args.out
+    _RUN_OUT[:] = [out] if out else []
+    _claim_domain(args)
     res = run_replay(args.bag, args.rerun, out=out, rate=args.rate, timeout_s=args.timeout, delay_s=args.delay)
     if args.quiet:
         return 0
@@ -292,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--cmd-timeout", type=float, default=None, dest="cmd_timeout",
                     help="lockstep: wall s the sim waits for a command before holding the last one (default 2)")
     la.add_argument("--out", required=True, help="output directory (bag/, metrics.json, figures, logs/)")
+    la.add_argument("--domain-id", default="auto", dest="domain_id",
+                    help="ROS domain of the run: auto (default) = ROS_DOMAIN_ID if set, else a free one; "
+                         "a domain held by another auv-dive run is refused")
     la.add_argument("--no-figures", action="store_true")
     la.add_argument("--quiet", action="store_true")
     la.set_defaults(func=cmd_launch)
@@ -300,6 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("bag", help="bag directory (rosbag2 layout) or .mcap file")
     r.add_argument("--out", required=True)
     r.add_argument("--no-figures", action="store_true")
+    r.add_argument("--force", action="store_true", help="write into a non-empty --out (replacing metrics.json, figures)")
     r.set_defaults(func=cmd_report)
 
     rp = sub.add_parser("replay", help="feed a bag's inputs to fresh nodes and record them, or play the bag")
@@ -314,6 +342,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--delay", type=float, default=1.0, help="--rerun none: seconds for discovery before playing")
     rp.add_argument("--timeout", type=float, default=None, help="wall-clock limit for a re-run, s")
     rp.add_argument("--quiet", action="store_true")
+    rp.add_argument("--domain-id", default="auto", dest="domain_id",
+                    help="ROS domain: auto (default) = ROS_DOMAIN_ID if set, else a free one")
     rp.set_defaults(func=cmd_replay)
     b = sub.add_parser("bench", help="timing benchmark of estimator, controller, loop and graph")
     b.add_argument("--json", action="store_true")
@@ -340,7 +370,9 @@ def main(argv=None) -> int:
     except BrokenPipeError:  # `auv-dive ... | head`: the reader left, nothing to report
         return 0
     except KeyboardInterrupt:
-        print("auv-dive: interrupted", file=sys.stderr)
+        partial = os.path.join(_RUN_OUT[0], ".partial", "bag") if _RUN_OUT else None
+        where = f"; the partial bag is in {partial}" if partial and os.path.isdir(partial) else ""
+        print(f"auv-dive: interrupted{where}", file=sys.stderr)
         return 130
     except Exception as e:  # noqa: BLE001 - the edge never shows a traceback
         if os.environ.get("AUV_DIVE_DEBUG"):

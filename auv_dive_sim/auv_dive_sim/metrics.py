@@ -114,7 +114,10 @@ def compute_metrics(log, rate_max_rad_s: float | None = None) -> dict:
     # Constraint satisfaction is judged on the commands the controller issued
     # (the actuator would hide a violation by clipping) and on the true pitch.
     cmd = np.asarray(log.delta_cmd, float)
-    cmd_rate = np.abs(np.diff(np.concatenate([[0.0], cmd]))) / Ts
+    # u(-1) = 0 only when the log starts at t = 0: a bag cut at its start (a recorder
+    # that joined late) has no predecessor for its first command (issue 12 item 4)
+    u_before = 0.0 if len(t) == 0 or t[0] <= 0 else (cmd[0] if len(cmd) else 0.0)
+    cmd_rate = np.abs(np.diff(np.concatenate([[u_before], cmd]))) / Ts
     violations = int(
         np.sum(~np.isfinite(cmd))
         + np.sum(np.abs(cmd) > delta_max + _TOL)

@@ -3,8 +3,9 @@
 Every command that promises a whole result (a bag, metrics.json, replay.json,
 bench.json) goes through here:
 
-* ``check_new_out(out)``: the output directory is new or empty and its parent
-  writable (the CLI's check, before anything runs);
+* ``check_new_out(out, force=False)``: the output directory is new or empty
+  (or ``force``: `report --force`) and a file can be written in it (created
+  and probed now: /proc/x, /sys/x fail here, not in the middle of a run);
 * ``check_out_dir(out)``: the directory exists now and a file can be created
   in it (a probe file, removed again);
 * ``Staging(out)``: the bag is written under ``out/.partial/bag`` (keeping its
@@ -28,13 +29,14 @@ STAGING = ".partial"
 BAG = "bag"
 
 
-def check_new_out(out: str) -> str:
-    """``out`` as an absolute path; BadInput unless it is new or an empty directory with a writable parent."""
+def check_new_out(out: str, force: bool = False, hint: str = "") -> str:
+    """``out`` as an absolute path; BadInput (+ ``hint``) unless it is new or an empty directory
+    (any directory with ``force``) in which a file can be written."""
     out = os.path.abspath(out)
     if os.path.exists(out) and not os.path.isdir(out):
         raise BadInput(f"output path {out} exists and is not a directory")
-    if os.path.exists(out) and os.listdir(out):
-        raise BadInput(f"output directory {out} exists and is not empty")
+    if os.path.exists(out) and os.listdir(out) and not force:
+        raise BadInput(f"output directory {out} exists and is not empty{hint}")
     parent = os.path.dirname(out)
     try:
         os.makedirs(parent, exist_ok=True)
@@ -42,7 +44,7 @@ def check_new_out(out: str) -> str:
         raise BadInput(f"cannot create output directory {out}: {e.strerror or e}") from None
     if not os.access(parent, os.W_OK):
         raise BadInput(f"output directory {out} is not writable")
-    return out
+    return check_out_dir(out)   # os.access says yes for /proc, /sys: writing says no
 
 
 def check_out_dir(out_dir: str) -> str:
@@ -88,11 +90,18 @@ def write_text_atomic(path: str, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
+        os.chmod(tmp, 0o666 & ~_umask())   # mkstemp makes 0600; the run's other files are 0644
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
 
 
 def write_json_atomic(path: str, obj) -> None:

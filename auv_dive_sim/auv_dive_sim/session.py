@@ -47,6 +47,7 @@ def run_graph_session(sc: Scenario, out: str, mode: str = "lockstep", figures: b
     log = log_from_bag(os.path.join(out, "bag"), scenario=sc)
     metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(sc))
     metrics["graph"] = {"mode": mode, "wall_s": summary.get("wall_s"), "topics": summary.get("topics")}
+    metrics["skipped_messages"] = getattr(log, "skipped_messages", {})   # malformed, off the grid: left out
     if summary.get("faults"):
         metrics["faults"] = {"injected": summary["faults"], "kills": summary.get("kills"),
                              "sim_timeouts": summary.get("sim", {}).get("timeouts")}

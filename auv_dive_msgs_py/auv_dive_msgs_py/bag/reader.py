@@ -153,8 +153,9 @@ def bag_summary(bag_dir) -> dict:
 
     Keys: path, files, metadata_present, has_summary (footer + index),
     rosbag2_record ('rosbag2' MCAP metadata record found), metadata_records
-    ({name: {key: value}} of every MCAP metadata record), truncated (no
-    metadata.yaml, or an MCAP without a valid footer/summary), profile,
+    ({name: {key: value}} of every MCAP metadata record), truncated (an MCAP
+    without a valid footer/summary: cut short; a complete .mcap without its
+    metadata.yaml, e.g. from another tool or copied alone, is whole), profile,
     library, message_count, start_ns, end_ns, duration_ns, and topics
     {name: {type, count, offered_qos_profiles, topic_type_hash}}.  For a
     cut-short file the counts are those of the complete chunks.
@@ -210,7 +211,7 @@ def bag_summary(bag_dir) -> dict:
     out['rosbag2_record'] = 'rosbag2' in records
     out.update({
         'metadata_records': records,
-        'truncated': (meta is None) or not out['has_summary'],
+        'truncated': not out['has_summary'],   # metadata_present says the rest (issue 12 item 11)
         'message_count': count, 'start_ns': start, 'end_ns': end,
         'duration_ns': (end - start) if count else 0, 'topics': topics,
     })

@@ -240,10 +240,10 @@ def _scalar(v) -> str:
     if isinstance(v, str):
         plain = not (_looks_typed(v) or v.strip() != v or ': ' in v or v[:1] in '-[]{}#&*!|>%@`\'"')
         return v if plain else repr(v)
+    if hasattr(v, 'item'):   # numpy scalars (np.float64 is a float too): the plain number
+        return repr(v.item())
     if isinstance(v, float):
         return repr(v)
-    if hasattr(v, 'item'):
-        return repr(v.item())
     return str(v)
 
 

@@ -18,6 +18,14 @@ Stopping, whichever comes first:
   messages, or ``complete_grace_s`` wall seconds later (missing counts are
   then reported on stderr).
 
+Exit status: 0 for a whole recording; 1 when it missed the start of the run
+(the first ground truth is stamped after t = 0: started after the sim, which
+was not told to wait for it, ``-p wait_for:=observer,mpc,recorder``), said in
+one line with the first sample's time; 2 when a foreign participant (a second
+sim or a bag player: more than one publisher on a topic only the sim
+publishes, polled every 0.5 s) was in the ROS domain during the recording:
+the bag mixes two runs (issue 12 items 1, 4).
+
 Integrity: an unwritable bag location, a bag directory in use, or less free
 space than ``min_free_mb`` (default -1 = auto: max(8 MB, 0.5 MB per minute of
 the scenario's duration, ~10x the measured 51 kB/s)) is an error at start
@@ -46,6 +54,8 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
 from auv_dive_msgs_py.bag import canonical_cdr  # noqa: E402
+
+from .sim_session import OWNED_TOPICS, foreign_line  # noqa: E402
 
 NODE_PARAMS = {'bag': 'none', 'stop_on_complete': True, 'complete_grace_s': 10.0, 'min_free_mb': -1.0}
 from auv_dive_msgs_py.contract import SCENARIO_RECORD  # noqa: E402
@@ -87,6 +97,8 @@ class RecorderNode(Node):
         self.sim_ns = 0
         self.expect = None
         self.complete_at = None
+        self.first_sample_ns = None   # stamp of the first ground truth recorded (did we miss the start?)
+        self.foreign = None           # a line naming a foreign participant seen on the sim's topics
         for name, spec in C.TOPICS.items():
             self.writer.add_topic(name, spec.type, spec.qos)
             # The contract QoS with a deep reader queue: DDS acknowledges a sample
@@ -125,6 +137,8 @@ class RecorderNode(Node):
             self.write_error = f'{e.strerror or e} writing {self.writer.mcap_path}'
             return
         self.counts[topic] += 1
+        if topic == C.GROUND_TRUTH and self.first_sample_ns is None:
+            self.first_sample_ns = cv.header_ns(deserialize_message(data, cv.Odometry))
         if topic == C.SIM_DIAGNOSTICS and self.stop_on_complete:
             d = cv.diagnostics_to_dict(deserialize_message(data, cv.DiagnosticArray))
             if d['message'] in ('complete', 'stopped'):
@@ -140,8 +154,13 @@ class RecorderNode(Node):
         from rclpy.executors import SingleThreadedExecutor
         self.ex = ex = SingleThreadedExecutor()
         ex.add_node(self)
+        t_graph = 0.0
         while not stop and self.write_error is None:
             ex.spin_once(timeout_sec=0.05)
+            if time.monotonic() > t_graph and self.foreign is None:   # a second sim or player?
+                t_graph = time.monotonic() + 0.5
+                self.foreign = foreign_line({t: self.count_publishers(t) for t in OWNED_TOPICS},
+                                            'the bag mixes two runs')
             if self.complete_at is not None:
                 short = self.shortfall()
                 if not short:
@@ -157,6 +176,14 @@ class RecorderNode(Node):
             return 1
         n = sum(self.counts.values())
         print(f'recorder: {n} messages in {self.writer.bag_dir}', file=sys.stderr, flush=True)
+        if self.foreign:
+            print(f'recorder: {self.foreign}', file=sys.stderr, flush=True)
+            return 2
+        if self.first_sample_ns is not None and self.first_sample_ns > 0:
+            print(f'recorder: missed the start of the run: the first sample in the bag is t = '
+                  f'{self.first_sample_ns / 1e9:.3f} s, not 0 (start the recorder before the sim, or give the '
+                  'sim -p wait_for:=observer,mpc,recorder)', file=sys.stderr, flush=True)
+            return 1
         return 0
 
     def close(self):

@@ -30,7 +30,11 @@ Lockstep (``mode:=lockstep``, the default), sample t_k = k Ts_ns:
    This keeps sim time moving through a dead or restarting observer / MPC
    (a node killed by fault injection rejoins by answering the retransmitted
    y(k)).
-3. completion: a diagnostics status 'complete' whose values hold the expected
+3. a second publisher on a topic only the sim publishes (/clock, y, x, ...:
+   another sim or a bag player in the same ROS domain), counted when the
+   graph is ready, every 500 samples and at the end: exit 2 with one line
+   naming the topics and counts (the run is refused, never mixed);
+4. completion: a diagnostics status 'complete' whose values hold the expected
    message counts ('expect:<topic>') that the recorder waits for; the sim
    then waits (at most 5 s) until every reliable message it sent is
    acknowledged and exits 0.
@@ -112,6 +116,7 @@ class SimNode(Node):
         from rclpy.executors import SingleThreadedExecutor
         self.ex = SingleThreadedExecutor()
         self.ex.add_node(self)
+        self.foreign_found = None   # a line naming a foreign participant, once one is seen
 
     # --- helpers -----------------------------------------------------------------
     def _on_cmd(self, msg):
@@ -119,6 +124,7 @@ class SimNode(Node):
             t_ns, u = cv.elevator_to_delta(msg)
         except nc.BadInput as e:
             self.get_logger().warn(f'ignored elevator command: {e}')
+            self._publish_diag(self.session.on_malformed(str(e)))   # counted, said (issue 12 item 2)
             return
         self.session.on_command(t_ns, u)
 
@@ -205,10 +211,23 @@ class SimNode(Node):
     def _publish_wave(self, t_ns, w):
         self.pubs[C.WAVE_WRENCH].publish(cv.wave_wrench_msg(t_ns, float(w[0]), float(w[1])))
 
+    # --- foreign participants (issue 12 item 1) ----------------------------------
+    def foreign(self):
+        """A line naming a second publisher on a topic only this sim publishes, or None."""
+        return S.foreign_line({t: self.count_publishers(t) for t in S.OWNED_TOPICS})
+
+    def _refuse(self, why: str) -> int:
+        self._publish_diag(self.session.refusal(why))
+        print(f'sim_node: {why}', file=sys.stderr, flush=True)
+        return 2
+
     # --- the loops ---------------------------------------------------------------
     def run(self, stop) -> int:
         if not self.wait_ready(stop):
             return 0 if stop else 1
+        self.foreign_found = self.foreign()
+        if self.foreign_found:
+            return self._refuse(self.foreign_found)
         # The scenario's setpoint, latched (the runner records it at t = 0 too).
         self.pubs[C.REFERENCE].publish(
             cv.reference_msg(0, float(self.sc.z_ref), float(np.deg2rad(self.sc.theta_ref_deg))))
@@ -216,6 +235,9 @@ class SimNode(Node):
         t0 = time.monotonic()
         extra = self._lockstep(stop) if self.mode == 'lockstep' else self._realtime(stop)
         wall = time.monotonic() - t0
+        why = self.foreign_found or self.foreign()
+        if why:
+            return self._refuse(why)
         end = self.session.completion(self.mode, wall, extra)
         self._publish_diag(end)
         v = end.values
@@ -231,6 +253,8 @@ class SimNode(Node):
     def _lockstep(self, stop) -> dict:
         s = self.session
         while not s.done and not stop:
+            if self._foreign_due():
+                break
             self._announce_kills(pause=True)
             y_msg = self._publish_sample()
             s.start_wait(time.monotonic())
@@ -261,6 +285,8 @@ class SimNode(Node):
                 self.ex.spin_once(timeout_sec=rem)
             if stop:
                 break
+            if self._foreign_due():
+                break
             late.append(time.monotonic() - due)
             self._publish_wave(*s.step_latest())   # zero-order hold of the latest command
             if not s.done:
@@ -270,6 +296,11 @@ class SimNode(Node):
         return {'late_ms_median': float(np.median(lat)), 'late_ms_p99': float(np.percentile(lat, 99)),
                 'late_ms_max': float(lat.max()),
                 'commands_received': len(s.n_cmd_stamps)}
+
+    def _foreign_due(self) -> bool:
+        if self.session.foreign_check_due():
+            self.foreign_found = self.foreign()
+        return bool(self.foreign_found)
 
     def close(self):
         self.ex.shutdown(timeout_sec=0)

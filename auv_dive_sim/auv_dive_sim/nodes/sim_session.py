@@ -18,6 +18,17 @@ One lockstep sample t_k = k Ts_ns, as the node drives it::
     t_ns, wave = s.step()                          # apply u(k) (or the held one) over [t_k, t_k+1)
 
 Realtime: ``s.step_latest()`` applies the latest command received instead.
+
+Faults from outside the run (issue 12 items 1, 2):
+
+* a malformed command (``on_malformed``) is ignored, counted
+  ('malformed_messages' in the final status) and said as a WARN;
+* a foreign participant: the node counts the publishers on the topics only
+  this sim publishes (``OWNED_TOPICS``) when the graph is ready, every
+  ``FOREIGN_CHECK_EVERY`` samples (``foreign_check_due``) and at the end, and
+  :func:`foreign_line` says whether there is more than one (a second sim, a
+  bag being played in the same ROS domain): the run is refused (exit 2 with
+  that line, an ERROR status 'foreign_participant'), never mixed.
 """
 from __future__ import annotations
 
@@ -36,6 +47,10 @@ OK, WARN, ERROR = 0, 1, 2
 ROLES = ('observer', 'mpc', 'recorder')
 #: Topics whose per-step count the recorder must have before it stops.
 SIM_TOPICS = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH, C.SEA_SURFACE)
+#: Topics only this sim publishes: a second publisher on one is a foreign participant.
+OWNED_TOPICS = SIM_TOPICS + (C.SIM_DIAGNOSTICS,)
+#: Samples between two foreign-participant checks (a graph query costs ~0.1 ms).
+FOREIGN_CHECK_EVERY = 500
 LOOP_TOPICS = (C.STATE_ESTIMATE, C.ELEVATOR_CMD, C.MPC_DIAGNOSTICS, C.OBSERVER_DIAGNOSTICS)
 
 _FAULT_WHAT = {'nan-measurement': 'NaN depth and pitch', 'drop-measurement': 'nothing (dropped)',
@@ -98,6 +113,15 @@ def parse_roles(wait_for) -> Set[str]:
     return set(roles)
 
 
+def foreign_line(publishers: Dict[str, int], what: str = 'refusing to mix runs') -> Optional[str]:
+    """A line naming each owned topic with more than one publisher ({topic: count}), or None."""
+    found = [f'{t}: {n} publishers, expected 1' for t, n in publishers.items() if t in OWNED_TOPICS and n > 1]
+    if not found:
+        return None
+    return ('foreign participant in this ROS domain (another sim or a bag player?): ' + '; '.join(found)
+            + f': {what}')
+
+
 def parse_fault_param(faults, duration: float) -> FaultSchedule:
     """The ``faults`` parameter ('KIND@T[:DUR],...' or none) as a schedule; BadInput naming the parameter."""
     try:
@@ -130,6 +154,7 @@ class SimSession:
         self._gave_up = False
         self._t_retry = self._t_give_up = 0.0
         self._t_wait = 0.0
+        self.malformed = 0                 # malformed commands ignored
 
     @property
     def t_ns(self) -> int:
@@ -146,6 +171,20 @@ class SimSession:
         self.n_cmd_stamps.add(t_ns)
         if t_ns >= self.u_latest_t:
             self.u_latest, self.u_latest_t = u, t_ns
+
+    def on_malformed(self, reason: str) -> Diag:
+        """A command that could not be converted (e.g. a JointState without 'elevator'): ignored, counted."""
+        self.malformed += 1
+        return Diag(max(self.t_ns, 0), WARN, f'malformed {C.ELEVATOR_CMD} ignored: {reason}',
+                    {'fault': 'malformed_cmd', 'malformed_messages': self.malformed})
+
+    def foreign_check_due(self) -> bool:
+        """Time for the node to count the publishers on the owned topics (every FOREIGN_CHECK_EVERY samples)."""
+        return self.k % FOREIGN_CHECK_EVERY == FOREIGN_CHECK_EVERY - 1
+
+    def refusal(self, line: str) -> Diag:
+        """The ERROR status of a run stopped because of a foreign participant."""
+        return Diag(self.t_ns, ERROR, line, {'fault': 'foreign_participant', 'steps': self.k})
 
     # --- one sample -----------------------------------------------------------------
     def kills_due(self) -> List[Kill]:
@@ -256,7 +295,7 @@ class SimSession:
             n_loop = len([t for t in self.n_cmd_stamps if t < done * self.Ts_ns])
             expect.update({f'expect:{t}': n_loop for t in LOOP_TOPICS})
         values = {'complete': done == self.K, 'steps': done, 'timeouts': self.timeouts,
-                  'retries': self.retries, 'wall_s': wall,
+                  'retries': self.retries, 'wall_s': wall, 'malformed_messages': self.malformed,
                   'steps_per_s': done / wall if wall > 0 else 0.0,
                   'faults_injected': ','.join(self.injected), **(extra or {}), **expect}
         level = OK if (done == self.K and not self.timeouts) else WARN
