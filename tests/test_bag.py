@@ -318,12 +318,13 @@ def test_truncated_bag_reads_complete_chunks(written, tmp_path):
     assert s['metadata_records'] == {'auv_dive_scenario': SCENARIO}  # written outside the chunks
     # exactly the messages of the chunks that end before the cut (from the intact file's index)
     assert len(got) == messages_in_complete_chunks(src, int(0.6 * len(data)))
-    # the complete bag minus metadata.yaml only is reported as truncated too
+    # the complete bag minus metadata.yaml is whole, not cut short (issue 12 item 11)
     only_mcap = tmp_path / 'nometa'
     only_mcap.mkdir()
     shutil.copy(src, only_mcap / 'nometa_0.mcap')
     s2 = B.bag_summary(only_mcap)
-    assert s2['truncated'] and s2['has_summary'] and s2['message_count'] == len(recs)
+    assert not s2['truncated'] and s2['has_summary'] and not s2['metadata_present']
+    assert s2['message_count'] == len(recs)
 
 
 def test_unclosed_writer_leaves_readable_chunks(tmp_path):

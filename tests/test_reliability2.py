@@ -272,6 +272,148 @@ def test_item3_actuator_is_the_plants():
         assert u == plant.delta      # bit for bit: one model
 
 
+# --- 4. four-terminal recipe ------------------------------------------------------------------
+def test_item4_no_invented_violation_at_a_cut_start():
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_sim.metrics import compute_metrics
+    from auv_dive_sim.runner import RunLog
+
+    sc = Scenario(case=1, duration=1.0)
+    K = 50
+    t = (np.arange(K) + 30) * sc.Ts            # the recording starts at t = 0.3 s
+    cmd = np.full(K, 0.05)                      # a steady 2.9 deg command, |du| = 0 throughout
+    x = np.zeros((K, 4))
+    log = RunLog(scenario=sc, t=t, x=x, y=x[:, 2:], xhat=x, delta_cmd=cmd, delta=cmd, wave=np.zeros((K, 2)),
+                 solve_time_us=np.zeros(K), qp_iterations=np.zeros(K, int), converged=np.ones(K, bool),
+                 max_violation=np.zeros(K), fallback=[])
+    assert compute_metrics(log, rate_max_rad_s=np.deg2rad(5.0))["constraint_violations"] == 0
+
+
+@pytest.mark.slow
+def test_item4_recorder_started_late_says_so_unless_the_sim_waits(tmp_path):
+    from auv_dive_sim.graph.launcher import write_params
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_sim.graph.ros2_shim import run_command
+
+    params = write_params(str(tmp_path / "params.yaml"), Scenario(case=1, duration=20.0), "lockstep")
+    env = isolated_env()
+
+    def start(pkg, exe, *p):
+        argv, e = run_command(pkg, exe, ["--ros-args", "--params-file", params, *sum((["-p", a] for a in p), [])], env)
+        return subprocess.Popen(argv, env=e, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    rcs = {}
+    for wait_for in ("observer,mpc", "observer,mpc,recorder"):
+        procs = [start("auv_dive_sim", "sim_node", f"wait_for:={wait_for}"),
+                 start("auv_dive_observer", "observer_node"), start("auv_dive_mpc", "mpc_node")]
+        try:
+            if wait_for == "observer,mpc":
+                # the recipe's terminals started seconds apart: the run is going when the recorder comes
+                subprocess.run([os.path.join(VENV_BIN, "ros2"), "topic", "echo", "/clock", "--once"], env=env,
+                               capture_output=True, timeout=120)
+            else:
+                time.sleep(5.0)
+            rec = start("auv_dive_sim", "recorder", f"bag:={tmp_path / wait_for.replace(',', '_')}",
+                        "use_sim_time:=true")
+            procs.append(rec)
+            procs[0].wait(timeout=240)         # the sim finishes the run
+            try:
+                rec_out, _ = rec.communicate(timeout=30)
+            except subprocess.TimeoutExpired:  # it never saw the completion: stop it as a user would
+                rec.send_signal(signal.SIGINT)
+                rec_out, _ = rec.communicate(timeout=30)
+            rcs[wait_for] = (rec.returncode, rec_out)
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+            for p in procs:
+                try:
+                    p.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+    late, waited = rcs["observer,mpc"], rcs["observer,mpc,recorder"]
+    assert late[0] != 0 or "missed the start" in late[1], late
+    assert waited[0] == 0, waited
+    p = run_cli("report", tmp_path / "observer_mpc_recorder", "--out", tmp_path / "rep", "--no-figures")
+    m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert p.returncode == 0 and not m["truncated"] and m["duration_s"] == pytest.approx(20.0)
+
+
+# --- 5. report overwrote a run -------------------------------------------------------------------
+def test_item5_report_refuses_a_non_empty_out_unless_forced(tmp_path):
+    out = tmp_path / "existing_run"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"mine": 1}\n')
+    p = run_cli("report", GOLDEN, "--out", out, "--no-figures")
+    assert_bad_input(p, str(out))
+    assert json.loads((out / "metrics.json").read_text()) == {"mine": 1}
+    p = run_cli("report", GOLDEN, "--out", out, "--no-figures", "--force")
+    assert p.returncode == 0, p.stderr
+    assert "constraint_violations" in json.loads((out / "metrics.json").read_text())
+
+
+# --- 6. SIGHUP and orphans -----------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGKILL])
+def test_item6_children_die_with_a_hung_up_or_killed_replay(tmp_path, sig):
+    p = _cli_popen("replay", GOLDEN, "--rerun", "observer", "--out", tmp_path / "rp", "--quiet")
+    try:
+        assert _wait(lambda: _children(p.pid), 60), "replay started no node"
+        kids = _children(p.pid)
+        time.sleep(2.0)
+        p.send_signal(sig)
+        p.wait(timeout=60)
+        gone = _wait(lambda: not any(_alive(c) for c in kids), 30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        for c in _children(p.pid):
+            os.kill(c, signal.SIGKILL)
+    if sig == signal.SIGHUP:
+        assert p.returncode != -signal.SIGHUP, "SIGHUP killed the replay without clean-up"
+    assert gone, f"orphans left: {[c for c in kids if _alive(c)]}"
+
+
+# --- 7. observer faults in metrics from bags ------------------------------------------------------
+def test_item7_observer_fault_steps_are_read_from_the_bag(tmp_path):
+    from auv_dive_msgs_py import contract as C
+
+    def faults(sink):
+        sink._w.add_topic(C.OBSERVER_DIAGNOSTICS, C.topic_type(C.OBSERVER_DIAGNOSTICS),
+                          C.qos_spec(C.OBSERVER_DIAGNOSTICS))
+        for k in range(100):
+            f = "spike_y" if 20 <= k < 70 else ""
+            sink._put(C.OBSERVER_DIAGNOSTICS, sink._cv.diagnostics_msg(
+                k * 10_000_000, "auv_dive_observer", level=1 if f else 0, message=f or "ok",
+                values={"k": k, "fault": f}), k * 10_000_000)
+    bag = _sim_bag(tmp_path, extra=faults)
+    p = run_cli("report", bag, "--out", tmp_path / "rep", "--no-figures")
+    assert p.returncode == 0, p.stderr
+    assert json.loads((tmp_path / "rep" / "metrics.json").read_text())["observer_fault_steps"] == 50
+
+
+# --- 8. restart from a spike -----------------------------------------------------------------------
+def test_item8_restarted_observer_is_not_captured_by_a_spike():
+    s = _observer_session()
+    k0 = 500                                  # restarted at t = 5 s
+    est, faults = _run_observer(s, range(k0, k0 + 60), y=lambda k: _y(k, z=10.0 if k < k0 + 5 else 0.0))
+    rejected_good = sum("spike_y" in faults[k] and "reinit" not in faults[k] for k in range(k0 + 5, k0 + 60))
+    # before: 49 good samples rejected, estimate 9.9 m against a true 0 m
+    assert rejected_good <= 2, faults
+    assert abs(est[k0 + 59][2]) < 0.05
+    assert any("reinit_consistent_pair" in f for f in faults.values())
+
+
+def test_item8_a_lone_spike_after_a_good_start_is_still_rejected():
+    s = _observer_session()
+    k0 = 500
+    est, faults = _run_observer(s, range(k0, k0 + 60), y=lambda k: _y(k, z=10.0 if k == k0 + 20 else 0.0))
+    assert "spike_y" in faults[k0 + 20] and not any("reinit" in f for f in faults.values())
+    assert max(abs(est[k][2]) for k in est) < 0.05
+
+
 # --- 9. internal errors where exit 2 is promised ---------------------------------------------------
 @pytest.mark.parametrize("args", [
     ["simulate", "--duration", "1e9", "--out", "{tmp}/big"],
@@ -354,6 +496,28 @@ def test_item11_off_grid_stamps_name_the_topic_and_a_bag_without_metadata_is_who
     p = run_cli("report", nometa, "--out", tmp_path / "r2", "--no-figures")
     assert p.returncode == 0, p.stderr
     assert json.loads((tmp_path / "r2" / "metrics.json").read_text())["truncated"] is False
+
+
+def test_item11_json_encoded_mcap_names_file_topic_and_encoding(tmp_path):
+    from mcap.writer import Writer
+
+    bag = tmp_path / "jsonbag"
+    bag.mkdir()
+    with open(bag / "j_0.mcap", "wb") as f:      # another tool's MCAP: JSON messages, complete file
+        w = Writer(f)
+        w.start(profile="", library="other-tool")
+        chans = {}
+        for topic, typ in (("/auv/ground_truth", "nav_msgs/msg/Odometry"), ("/auv/state_estimate", "nav_msgs/msg/Odometry"),
+                           ("/auv/elevator_cmd", "sensor_msgs/msg/JointState")):
+            sid = w.register_schema(name=typ, encoding="jsonschema", data=b"{}")
+            chans[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        for k in range(100):
+            for c in chans.values():
+                w.add_message(channel_id=c, log_time=k * 10_000_000, publish_time=k * 10_000_000,
+                              data=json.dumps({"header": {"stamp": {"sec": 0, "nanosec": k * 10_000_000}}}).encode())
+        w.finish()
+    p = run_cli("report", bag, "--out", tmp_path / "r", "--no-figures")
+    assert_bad_input(p, "j_0.mcap", "/auv/", "json")    # before: an internal error (RMWError)
 
 
 # --- 12. small ones ------------------------------------------------------------------------------------

@@ -118,7 +118,9 @@ def read_bag(bag_dir, topics: Optional[Iterable[str]] = None
 
     A complete file is read through its index in log-time order; a file
     without footer/summary (cut short) is scanned linearly in file order and
-    yields every message of every complete chunk.
+    yields every message of every complete chunk.  A channel whose messages
+    are not CDR (e.g. a JSON-encoded MCAP of another tool) is BadInput naming
+    the file, the topic and the encoding.
     """
     from mcap.reader import SeekingReader
     _, files, _ = _mcap_files(bag_dir)
@@ -132,6 +134,9 @@ def read_bag(bag_dir, topics: Optional[Iterable[str]] = None
             else:
                 source = _linear_messages(f, topics)
             for schema, channel, msg in source:
+                if channel.message_encoding != 'cdr':
+                    raise BadInput(f'{str(path)!r}: {channel.topic} is {channel.message_encoding or "un"}-encoded; '
+                                   'auv-dive reads ROS 2 (CDR) messages only, as rosbag2 records them')
                 yield (channel.topic, schema.name if schema else '', msg.log_time,
                        msg.publish_time, bytes(msg.data))
 
@@ -184,7 +189,8 @@ def bag_summary(bag_dir) -> dict:
                     d = topics.setdefault(ch.topic, {
                         'type': sch.name if sch else '', 'count': 0,
                         'offered_qos_profiles': ch.metadata.get('offered_qos_profiles'),
-                        'topic_type_hash': ch.metadata.get('topic_type_hash')})
+                        'topic_type_hash': ch.metadata.get('topic_type_hash'),
+                        'message_encoding': ch.message_encoding})
                     d['count'] += st.channel_message_counts.get(cid, 0)
                 if st.message_count:
                     count += st.message_count
@@ -203,7 +209,8 @@ def bag_summary(bag_dir) -> dict:
                     d = topics.setdefault(ch.topic, {
                         'type': schema.name if schema else '', 'count': 0,
                         'offered_qos_profiles': ch.metadata.get('offered_qos_profiles'),
-                        'topic_type_hash': ch.metadata.get('topic_type_hash')})
+                        'topic_type_hash': ch.metadata.get('topic_type_hash'),
+                        'message_encoding': ch.message_encoding})
                     d['count'] += 1
                     count += 1
                     start = msg.log_time if start is None else min(start, msg.log_time)
