@@ -236,7 +236,8 @@ def test_observer_node_alone_answers(ros, procs):
 
         obs = make_observer("nroo", get_model("paper", 0.01), method="paper")
         want = [obs.update(np.array([0.5, cv.pitch_as_transported(0.01)]), 0.0),
-                obs.update(np.array([0.51, cv.pitch_as_transported(0.011)]), 0.02)]
+                # u(0) = 0.02 rad from rest is beyond the 5 deg/s actuator: the plant applies 0.05 deg
+                obs.update(np.array([0.51, cv.pitch_as_transported(0.011)]), np.radians(5.0) * 0.01)]
         got = [cv.odometry_to_x(m)[1] for _, m in probe.got["/auv/state_estimate"]]
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
         assert probe.spin_until(lambda: len(probe.got["/auv/observer/diagnostics"]) >= 2, 5)

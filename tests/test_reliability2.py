@@ -128,6 +128,17 @@ def test_item1_bag_with_two_ground_truths_per_stamp_is_refused(tmp_path):
     assert not (tmp_path / "rep" / "metrics.json").exists()
 
 
+def test_item1_foreign_line_names_each_second_publisher():
+    from auv_dive_msgs_py import contract as C
+    from auv_dive_sim.nodes.sim_session import OWNED_TOPICS, foreign_line
+
+    alone = {t: 1 for t in OWNED_TOPICS}
+    assert foreign_line(alone) is None
+    assert foreign_line({**alone, C.ELEVATOR_CMD: 3}) is None      # not a topic the sim owns
+    line = foreign_line({**alone, C.CLOCK: 2, C.GROUND_TRUTH: 2})
+    assert C.CLOCK in line and C.GROUND_TRUTH in line and C.MEASUREMENT not in line and "2 publishers" in line
+
+
 @pytest.mark.slow
 def test_item1_foreign_sim_in_the_domain_fails_the_launch(tmp_path):
     """A second sim publishing /clock in the run's domain: launch exits 2 naming /clock (never 0)."""

@@ -14,14 +14,16 @@ estimates.  Policy, in two layers:
    when the process ends, even on SIGKILL); a second run asking for a held
    domain exits 2 naming it.  The domain is printed (stdout) so external
    tools can join.
-2. Detection during the run (``foreign_publishers``): the sim counts the
-   publishers on the topics only it publishes (/clock, measurement, ground
-   truth, wave wrench, its diagnostics) when the graph is ready, every few
-   hundred steps and at the end; more than one is a foreign participant (a
-   second sim, a bag being played, a tool not started by auv-dive) and the
-   sim stops with exit 2 naming the topic and the count; the launcher exits 2
-   with that line.  ``auv-dive report`` also refuses a bag whose ground truth
-   or measurement holds two different values for one stamp.
+2. Detection during the run (``nodes/sim_session.foreign_line``): the sim
+   counts the publishers on the topics only it publishes (/clock,
+   measurement, ground truth, wave wrench, sea surface, its diagnostics) when
+   the graph is ready, every 500 samples and at the end; more than one is a
+   foreign participant (a second sim, a bag being played, a tool not started
+   by auv-dive) and the sim stops with exit 2 naming the topic and the count;
+   the recorder polls the same every 0.5 s and exits 2 (the bag mixes two
+   runs); the launcher exits 2 with that line.  ``auv-dive report`` also
+   refuses a bag whose ground truth or measurement holds two different values
+   for one stamp (``bagio.SkipCounter``).
 """
 from __future__ import annotations
 
@@ -110,15 +112,3 @@ def claim_domain(value="auto", env: Optional[Dict[str, str]] = None) -> DomainCl
     raise BadInput(f"no free ROS domain in {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1}: "
                    "every one is held by an auv-dive run")
 
-
-def foreign_publishers(count_publishers, expected: Dict[str, int]) -> List[str]:
-    """'TOPIC: N publishers, expected M' for each topic with more publishers than expected.
-
-    ``count_publishers`` is e.g. ``node.count_publishers`` (rclpy graph query).
-    """
-    out = []
-    for topic, n_max in expected.items():
-        n = int(count_publishers(topic))
-        if n > n_max:
-            out.append(f"{topic}: {n} publishers, expected {n_max}")
-    return out
