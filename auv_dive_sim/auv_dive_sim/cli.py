@@ -14,6 +14,7 @@ import sys
 from auv_dive_msgs_py.errors import BadInput
 
 from auv_dive_msgs_py.model import PRESETS
+from auv_dive_msgs_py.ranges import RANGES, OutOfRange
 from auv_dive_msgs_py.scenario import (CASES, CONTROLLERS, DISTURBANCES, GAINS, OBSERVERS, OFFSET_FREE, TUNINGS,
                                        Scenario)
 
@@ -52,16 +53,16 @@ SCENARIO_FLAGS = {
     "sigma_z": (None, "depth sensor noise std, m", None),
     "sigma_theta_deg": ("--sigma-theta", "pitch sensor noise std, deg", None),
     "observer_gain": (None, "auto = printed G with --tuning paper, synthesised otherwise", GAINS),
-    "z0": (None, "initial depth, m, in [-2, 100] (None: 0; case 3: the reference depth)", None),
-    "theta0_deg": (None, "initial pitch, deg, in [-45, 45]", None),
-    "rate_max_deg_s": (None, "elevator rate limit of plant and controller, deg/s, in [0.5, 60]", None),
-    "delta_max_deg": (None, "elevator angle limit of plant and controller, deg, in [1, 45]", None),
-    "depth_ref_rate": (None, "ramp the depth reference from z0 at this rate, m/s, in [0, 1] (0 = a step)", None),
+    "z0": (None, "initial depth, m (None: 0; case 3: the reference depth)", None),
+    "theta0_deg": (None, "initial pitch, deg", None),
+    "rate_max_deg_s": (None, "elevator rate limit of plant and controller, deg/s", None),
+    "delta_max_deg": (None, "elevator angle limit of plant and controller, deg", None),
+    "depth_ref_rate": (None, "ramp the depth reference from z0 at this rate, m/s (0 = a step)", None),
     "disturbance": (None, "the observer's wave-load forecast in the MPC prediction "
                     "(forecast needs --observer kf-wave or nroo-wave)", DISTURBANCES),
     "offset_free": (None, "bias estimate + steady-state target (auto = on with --tuning default)", OFFSET_FREE),
-    "buoyancy_n": (None, "plant B - W, N, in [-30, 30] (remus plant only)", None),
-    "fin_scale": (None, "plant fin lift x F, in [0.1, 5] (remus plant only)", None),
+    "buoyancy_n": (None, "plant B - W, N (remus plant only)", None),
+    "fin_scale": (None, "plant fin lift x F (remus plant only)", None),
     "plant_coeffs": ("--plant-coeff", "NAME=VALUE: a RemusCoefficients field of the plant only "
                      "(repeatable; 0.1-10 x nominal)", None),
 }
@@ -90,6 +91,9 @@ def scenario_flags(cls=Scenario) -> list:
         flag = flag or f.metadata.get("flag") or "--" + f.name.replace("_", "-").lower()
         hlp = hlp or f.metadata.get("help") or f.name.replace("_", " ")
         choices = choices or f.metadata.get("choices")
+        if f.name in RANGES:   # the documented range, from the one table
+            lo, hi, unit = RANGES[f.name]
+            hlp = f"{hlp}, in [{lo:g}, {hi:g}]"
         typ = hints.get(f.name, str)
         args = [a for a in typing.get_args(typ) if a is not type(None)]
         if typing.get_origin(typ) in (typing.Union, getattr(__import__("types"), "UnionType", None)) and len(args) == 1:
@@ -117,7 +121,11 @@ def _scenario(args) -> Scenario:
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(Scenario)}
     for name in REPEATABLE:
         values[name] = ",".join(values[name])
-    return Scenario(**values)
+    try:
+        return Scenario(**values)
+    except OutOfRange as e:   # name the flag the user typed
+        flag = next((fl for fl, name, *_ in scenario_flags() if name == e.name), None)
+        raise BadInput(f"{flag}: {e}" if flag else str(e)) from None
 
 
 def cmd_model(args) -> int:
@@ -148,6 +156,24 @@ def cmd_observer_gain(args) -> int:
     return 0
 
 
+#: The run directory of the command running now (said when it is interrupted).
+_RUN_OUT: list = []
+#: The ROS domain claims of this process (held until it ends).
+_CLAIMS: list = []
+
+
+def _claim_domain(args) -> None:
+    """Hold this run's ROS domain (graph/isolation.py: auto = ROS_DOMAIN_ID if set, else a free one), say it."""
+    from .graph.isolation import claim_domain
+
+    claim = claim_domain(args.domain_id)
+    _CLAIMS.append(claim)
+    os.environ["ROS_DOMAIN_ID"] = str(claim.domain)   # every node and the player inherit it
+    if not getattr(args, "quiet", False):
+        # stdout: stderr is kept for the one-line error of a run that fails
+        print(f"auv-dive: ROS domain {claim.domain} (ROS_DOMAIN_ID={claim.domain} to watch it)", flush=True)
+
+
 def _summary(metrics: dict) -> str:
     """One line of the headline metrics of a run."""
     d = metrics["depth"]
@@ -161,6 +187,7 @@ def _summary(metrics: dict) -> str:
 def cmd_simulate(args) -> int:
     sc = _scenario(args)
     out = _check_out(args.out)
+    _RUN_OUT[:] = [out]
     from .progress import sim_progress
     from .session import run_inprocess
 
@@ -189,6 +216,8 @@ def cmd_launch(args) -> int:
     cmd_timeout = as_float("--cmd-timeout", CMD_TIMEOUT_S if args.cmd_timeout is None else args.cmd_timeout,
                            positive=True)
     out = check_out_dir(_check_out(args.out))
+    _RUN_OUT[:] = [out]
+    _claim_domain(args)
     metrics = run_graph_session(sc, out, mode=args.mode, figures=not args.no_figures, timeout_s=args.timeout,
                           faults=faults, cmd_timeout_s=cmd_timeout)
     if not args.quiet:
@@ -205,12 +234,13 @@ def cmd_report(args) -> int:
 
     if not os.path.exists(args.bag):
         raise BadInput(f"no such bag: {args.bag}")
-    out = os.path.abspath(args.out)
-    os.makedirs(out, exist_ok=True)
+    # never overwrite a run silently (issue 12 item 5)
+    out = _check_out(args.out, force=args.force, hint=" (--force replaces its metrics.json and figures)")
     log = log_from_bag(args.bag)
     metrics = compute_metrics(log, rate_max_rad_s=rate_limit_of(log.scenario))
     # Where the scenario came from (the bag's record, or defaults and why).
     metrics["scenario_from_bag"] = bool(getattr(log, "scenario_from_bag", True))
+    metrics["skipped_messages"] = getattr(log, "skipped_messages", {})   # malformed, off the grid: left out
     if getattr(log, "scenario_note", ""):
         metrics["scenario_note"] = log.scenario_note
     write_json_atomic(os.path.join(out, "metrics.json"), metrics)
@@ -229,6 +259,8 @@ def cmd_replay(args) -> int:
     if args.rerun not in RERUN_MODES:
         raise BadInput(f"unknown --rerun {args.rerun!r} (choose from {', '.join(RERUN_MODES)})")
     out = _check_out(args.out) if args.out and args.rerun != "none" else args.out
+    _RUN_OUT[:] = [out] if out else []
+    _claim_domain(args)
     from .progress import StepCallback
 
     with StepCallback("replay", "steps", rate_unit="steps/s", enabled=not args.quiet) as bar:
@@ -346,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     la.add_argument("--cmd-timeout", type=float, default=None, dest="cmd_timeout",
                     help="lockstep: wall s the sim waits for a command before holding the last one (default 2)")
     la.add_argument("--out", required=True, help="output directory (bag/, metrics.json, figures, logs/)")
+    la.add_argument("--domain-id", default="auto", dest="domain_id",
+                    help="ROS domain of the run: auto (default) = ROS_DOMAIN_ID if set, else a free one; "
+                         "a domain held by another auv-dive run is refused")
     la.add_argument("--no-figures", action="store_true")
     la.add_argument("--quiet", action="store_true")
     la.set_defaults(func=cmd_launch)
@@ -354,6 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("bag", help="bag directory (rosbag2 layout) or .mcap file")
     r.add_argument("--out", required=True)
     r.add_argument("--no-figures", action="store_true")
+    r.add_argument("--force", action="store_true", help="write into a non-empty --out (replacing metrics.json, figures)")
     r.set_defaults(func=cmd_report)
 
     rp = sub.add_parser("replay", help="feed a bag's inputs to fresh nodes and record them, or play the bag")
@@ -368,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--delay", type=float, default=1.0, help="--rerun none: seconds for discovery before playing")
     rp.add_argument("--timeout", type=float, default=None, help="wall-clock limit for a re-run, s")
     rp.add_argument("--quiet", action="store_true")
+    rp.add_argument("--domain-id", default="auto", dest="domain_id",
+                    help="ROS domain: auto (default) = ROS_DOMAIN_ID if set, else a free one")
     rp.set_defaults(func=cmd_replay)
     sw = sub.add_parser("sweep", help="many in-process runs: --vary lists x --seeds, one results table")
     sw.add_argument("--out", default=None, help="sweep directory (results.csv, summary.md/json, figures/); "
@@ -414,7 +452,9 @@ def main(argv=None) -> int:
     except BrokenPipeError:  # `auv-dive ... | head`: the reader left, nothing to report
         return 0
     except KeyboardInterrupt:
-        print("auv-dive: interrupted", file=sys.stderr)
+        partial = os.path.join(_RUN_OUT[0], ".partial", "bag") if _RUN_OUT else None
+        where = f"; the partial bag is in {partial}" if partial and os.path.isdir(partial) else ""
+        print(f"auv-dive: interrupted{where}", file=sys.stderr)
         return 130
     except Exception as e:  # noqa: BLE001 - the edge never shows a traceback
         if os.environ.get("AUV_DIVE_DEBUG"):
