@@ -83,6 +83,51 @@ def env_flag(name: str) -> bool:
     return os.environ.get(name, '') not in ('', '0', 'false', 'False')
 
 
+#: Environment variable choosing the executor of every node: 'events' (default) or 'single'.
+EXECUTOR_ENV = 'AUV_DIVE_EXECUTOR'
+EXECUTORS = ('events', 'single')
+
+
+def executor_kind() -> str:
+    """The executor the environment asks for (``AUV_DIVE_EXECUTOR``); BadInput for an unknown name."""
+    kind = os.environ.get(EXECUTOR_ENV, '').strip().lower() or 'events'
+    if kind not in EXECUTORS:
+        raise BadInput(f"{EXECUTOR_ENV}={kind!r}: choose from {', '.join(EXECUTORS)}")
+    return kind
+
+
+def make_executor(node, prog: str = '', message_info: bool = False):
+    """An executor spinning ``node``: rclpy's EventsExecutor, else the SingleThreadedExecutor.
+
+    The EventsExecutor (rclpy.experimental, C++) turns a message around in about a
+    third of the SingleThreadedExecutor's time (issue 16: 136 vs 372 us median
+    round trip between two processes), which is most of a lockstep step.  Only
+    ``spin_once(timeout_sec=...)`` is used: in these pip wheels its ``spin()``
+    delivered no callbacks.  If it cannot be built or take the node (an earlier
+    session saw 'SystemError: null argument to internal routine' at start), the
+    node says so on stderr and falls back to the SingleThreadedExecutor;
+    ``AUV_DIVE_EXECUTOR=single`` chooses that one outright.  A node whose callbacks
+    take the MessageInfo (``message_info=True``: the recorder's publish times) always
+    gets the SingleThreadedExecutor: the EventsExecutor raises that SystemError at
+    the first such callback (probed: two-argument callbacks, raw or not).
+    """
+    from rclpy.executors import SingleThreadedExecutor
+    if executor_kind() == 'events' and not message_info:
+        try:
+            from rclpy.experimental import EventsExecutor
+            ex = EventsExecutor()
+            ex.add_node(node)
+            node.executor_kind = 'events'
+            return ex
+        except (ImportError, SystemError, RuntimeError, TypeError, AttributeError) as e:
+            print(f"{prog or node.get_name()}: EventsExecutor unavailable ({type(e).__name__}: {e}): "
+                  "using the SingleThreadedExecutor", file=sys.stderr, flush=True)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    node.executor_kind = 'single'
+    return ex
+
+
 def wait_matched(pubs, n: int, timeout_s: float, stop) -> list:
     """Wait (wall, at most timeout_s) until each publisher in ``pubs`` has ``n`` matched
     subscriptions (the first of them) or 1 (the others, e.g. diagnostics).
@@ -125,9 +170,7 @@ class AnsweringNode:
         return p
 
     def run(self, stop) -> int:
-        from rclpy.executors import SingleThreadedExecutor
-        self.ex = ex = SingleThreadedExecutor()
-        ex.add_node(self)
+        self.ex = ex = make_executor(self)
         if self.expect_subscribers > 0 and self.mode == 'lockstep':
             missing = wait_matched([self.pub, self.diag], self.expect_subscribers, 30.0, stop)
             if missing:

@@ -151,9 +151,7 @@ class RecorderNode(Node):
                 if self.counts.get(t, 0) < n}
 
     def run(self, stop) -> int:
-        from rclpy.executors import SingleThreadedExecutor
-        self.ex = ex = SingleThreadedExecutor()
-        ex.add_node(self)
+        self.ex = ex = nc.make_executor(self, 'recorder', message_info=True)
         t_graph = 0.0
         while not stop and self.write_error is None:
             ex.spin_once(timeout_sec=0.05)

@@ -113,9 +113,7 @@ class SimNode(Node):
         }
         self.cmd_sub = self.create_subscription(cv.JointState, C.ELEVATOR_CMD, self._on_cmd,
                                                 q(C.ELEVATOR_CMD))
-        from rclpy.executors import SingleThreadedExecutor
-        self.ex = SingleThreadedExecutor()
-        self.ex.add_node(self)
+        self.ex = nc.make_executor(self, 'sim_node')
         self.foreign_found = None   # a line naming a foreign participant, once one is seen
 
     # --- helpers -----------------------------------------------------------------
