@@ -33,7 +33,11 @@ from auv_dive_msgs_py.model import get_model  # noqa: E402
 
 from .session import Command, MpcSession, is_uncorrected  # noqa: E402
 
-NODE_PARAMS = {'max_coast_s': 0.25, 'expect_subscribers': 0}
+# diag_period_s: statuses at 1 Hz of sample time + every change and fault; 0 = every
+# step (the launcher's choice: the report reads the per-step solver figures from the bag)
+NODE_PARAMS = {'max_coast_s': 0.25, 'expect_subscribers': 0, 'diag_period_s': 1.0}
+#: Sample-time seconds between two counts of the load-state publishers (a graph query).
+LOAD_CHECK_S = 0.5
 
 
 class MpcNode(nc.AnsweringNode, Node):
@@ -44,6 +48,10 @@ class MpcNode(nc.AnsweringNode, Node):
         from auv_dive_mpc.disturbance import build_controller
         # The same call as auv_dive_sim.runner.build_control.
         sc = self.sc
+        from auv_dive_msgs_py.diagrate import DiagRate, period_steps
+        self.diag_rate = DiagRate(period_steps(p['diag_period_s'], sc.Ts))
+        self.Ts_ns = sc.Ts_ns
+        self._load_check_k = None
         ctrl, state_bias = build_controller(sc, **sc.actuator_overrides)
         load = getattr(ctrl.disturbance, 'load', None) if ctrl.disturbance is not None else None
         # The observer's load states arrive on their own topic (the session matches them by stamp).
@@ -106,7 +114,13 @@ class MpcNode(nc.AnsweringNode, Node):
         xhat = np.array([v.linear.z, v.angular.y, p.position.z, theta], float)
         uncorrected = is_uncorrected(msg.pose.covariance[14])  # the [z, z] entry
         if self.load_names is not None:   # wait for d^ only if someone publishes it
-            self.session.load_expected = self.count_publishers(C.DISTURBANCE_STATE) > 0
+            # a graph query costs ~0.1 ms: counted every LOAD_CHECK_S of sample time, and at
+            # once while no publisher is known (the observer may have just started)
+            k = cv.header_ns(msg) // self.Ts_ns
+            if (not self.session.load_expected or self._load_check_k is None
+                    or abs(k - self._load_check_k) * self.sc.Ts >= LOAD_CHECK_S):
+                self.session.load_expected = self.count_publishers(C.DISTURBANCE_STATE) > 0
+                self._load_check_k = k
         self._publish(self.session.on_estimate(cv.header_ns(msg), xhat, uncorrected, time.monotonic()))
 
     def _answer(self, msg):
@@ -117,7 +131,9 @@ class MpcNode(nc.AnsweringNode, Node):
         for o in outputs:
             if isinstance(o, Command):
                 self.pub.publish(cv.elevator_msg(o.t_ns, o.delta))
-            else:
+            elif self.diag_rate.due(o.t_ns // self.Ts_ns, o.level,
+                                    (o.level, o.values.get('fault'), o.values.get('fallback'),
+                                     o.values.get('converged'))):
                 self.diag.publish(cv.diagnostics_msg(o.t_ns, 'auv_dive_mpc', level=o.level,
                                                      message=o.message, values=o.values))
 

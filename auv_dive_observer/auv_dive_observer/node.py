@@ -31,7 +31,9 @@ from .session import Estimate, ObserverSession  # noqa: E402
 
 NODE_PARAMS = {'u_wait_s': 2.0, 'depth_min_m': -10.0, 'depth_max_m': 1000.0,
                'gate_depth_m': 0.5, 'gate_pitch_deg': 10.0, 'stale_samples': 10,
-               'reacquire_s': 0.5, 'max_gap_s': 5.0, 'expect_subscribers': 0}
+               'reacquire_s': 0.5, 'max_gap_s': 5.0, 'expect_subscribers': 0,
+               # statuses: 1 Hz of sample time + every change and fault (0: every step)
+               'diag_period_s': 1.0}
 
 
 def session_from_params(sc, mode: str, p: dict) -> ObserverSession:
@@ -64,6 +66,9 @@ class ObserverNode(nc.AnsweringNode, Node):
         super().__init__('observer', automatically_declare_parameters_from_overrides=False)
         p = self._setup(NODE_PARAMS)
         self.session = session_from_params(self.sc, self.mode, p)
+        from auv_dive_msgs_py.diagrate import DiagRate, period_steps
+        self.diag_rate = DiagRate(period_steps(p['diag_period_s'], self.sc.Ts))
+        self.Ts_ns = self.sc.Ts_ns
         self.pub = self.create_publisher(cv.Odometry, C.STATE_ESTIMATE,
                                          C.qos_profile(C.STATE_ESTIMATE))
         self.load_model = self.session.load_model
@@ -143,7 +148,8 @@ class ObserverNode(nc.AnsweringNode, Node):
                     w = self.load_model.load(o.d)
                     self.pub_w.publish(cv.wave_wrench_msg(o.t_ns, float(w[0]), float(w[1])))
                 self.pub.publish(cv.odometry_msg(o.t_ns, o.xhat, o.cov))
-            else:
+            elif self.diag_rate.due(o.t_ns // self.Ts_ns, o.level,
+                                    (o.level, o.values.get('fault'), o.values.get('kind'))):
                 self.diag.publish(cv.diagnostics_msg(o.t_ns, 'auv_dive_observer', level=o.level,
                                                      message=o.message, values=o.values))
 

@@ -76,13 +76,17 @@ CMD_TIMEOUT_S = 2.0
 
 def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Optional[float] = None,
               extra_env: Optional[Dict[str, str]] = None, grace_s: float = 5.0,
-              faults=None, cmd_timeout_s: float = CMD_TIMEOUT_S) -> dict:
+              faults=None, cmd_timeout_s: float = CMD_TIMEOUT_S,
+              observer_diag_period_s: Optional[float] = None) -> dict:
     """Run the four-node graph for ``sc``; leave ``out_dir/bag`` (complete) and return a summary.
 
     Summary keys: mode, steps, bag, params_file, logs {role: path},
     returncodes {role: rc}, wall_s, topics {topic: count} (from the bag),
     sim (the values of the sim's final 'complete' status: timeouts, retries,
-    steps_per_s, and in real time the tick lateness).
+    steps_per_s, and in real time the tick lateness), usage {role: {peak_rss_mb,
+    cpu_s}} (sampled from /proc while the graph ran; empty off Linux).
+    ``observer_diag_period_s``: the observer's ``diag_period_s`` (None: its default, 1 s
+    of sample time + every change and fault; 0: every step, as before issue 16).
     Raises BadInput (a node rejected a parameter or found a foreign participant:
     its one line; TimedOut past ``timeout_s``), or RuntimeError (a node failed;
     the logs are named).
@@ -101,6 +105,8 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     os.makedirs(log_dir, exist_ok=True)
     params = write_params(os.path.join(out_dir, 'params.yaml'), sc, mode)
     table = _node_table(params, stage.bag, mode, cmd_timeout_s, sched)
+    if observer_diag_period_s is not None:
+        table['observer'][2].extend(['-p', f'diag_period_s:={as_float("observer_diag_period_s", observer_diag_period_s):g}'])
     cmds = P.commands(table, P.node_env(extra_env))
     logs = {role: os.path.join(log_dir, f'{role}.log') for role in NODES}
     # a killed node costs its dead time plus a restart (imports, gain synthesis, discovery)
@@ -122,6 +128,7 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
         log.write(f'launcher: the complete bag was moved to {final_bag}\n')
     return {'mode': mode, 'steps': sc.steps, 'bag': final_bag, 'params_file': params, 'logs': logs,
             'returncodes': rcs, 'wall_s': wall, 'faults': str(sched), 'kills': run.injected,
+            'usage': run.usage(),
             **_bag_facts(final_bag)}
 
 
@@ -133,7 +140,9 @@ def _node_table(params: str, bag: str, mode: str, cmd_timeout_s: float, sched) -
         # u(k-1) is either there within ms of y(k) or the sim held it: wait less than the sim
         'observer': [f'use_sim_time:={sim_time}', f'u_wait_s:={cmd_timeout_s / 2:g}',
                      'expect_subscribers:=2'],           # estimate -> mpc, recorder
-        'mpc': [f'use_sim_time:={sim_time}', 'expect_subscribers:=3'],  # cmd -> sim, observer, recorder
+        # cmd -> sim, observer, recorder; diag_period_s 0: the report reads the solver figures
+        # of every step from the bag (the observer's statuses stay at 1 Hz + faults, issue 16)
+        'mpc': [f'use_sim_time:={sim_time}', 'expect_subscribers:=3', 'diag_period_s:=0'],
         'sim': ['wait_for:=observer,mpc,recorder', f'cmd_timeout_s:={cmd_timeout_s:g}',
                 f'retry_s:={min(0.1, cmd_timeout_s / 4):g}'],
     }
@@ -159,6 +168,22 @@ class _GraphRun:
         self.injected: List[dict] = []
         self.sim_log_pos = 0
         self.t0 = time.monotonic()
+        self._usage: Dict[tuple, tuple] = {}   # (role, pid) -> last (peak RSS MB, CPU s) from /proc
+
+    def sample_usage(self):
+        for role, p in self.procs.items():
+            u = P.usage(p.pid) if p.returncode is None else None
+            if u is not None:
+                self._usage[(role, p.pid)] = u
+
+    def usage(self) -> Dict[str, dict]:
+        """{role: {'peak_rss_mb', 'cpu_s'}}: the peak of its processes (a restarted node has two), CPU summed."""
+        out: Dict[str, dict] = {}
+        for (role, _pid), (rss, cpu) in self._usage.items():
+            o = out.setdefault(role, {'peak_rss_mb': 0.0, 'cpu_s': 0.0})
+            o['peak_rss_mb'] = round(max(o['peak_rss_mb'], rss), 1)
+            o['cpu_s'] = round(o['cpu_s'] + cpu, 2)
+        return out
 
     def start(self, role, mode='w'):
         argv, env = self.cmds[role]
@@ -173,6 +198,7 @@ class _GraphRun:
         t_sim_done = None
         while True:
             time.sleep(0.05)
+            self.sample_usage()
             if self.sched.kills:
                 self._kill_announced()
             self._restart_due()

@@ -92,6 +92,29 @@ def popen_kwargs(sig: int = signal.SIGTERM) -> dict:
     return kw
 
 
+_CLK_TCK = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
+
+
+def usage(pid: int) -> Optional[Tuple[float, float]]:
+    """(peak RSS MB = VmHWM, CPU seconds = utime + stime) of a live process from /proc; None if gone.
+
+    Sampled by the launcher while it waits (every 50 ms): VmHWM is a high-water
+    mark, so the last sample before the exit is the peak; the CPU time misses at
+    most the last 50 ms.  Linux only (None elsewhere).
+    """
+    try:
+        with open(f'/proc/{pid}/status', encoding='ascii') as f:
+            hwm = next((int(line.split()[1]) for line in f if line.startswith('VmHWM:')), None)
+        with open(f'/proc/{pid}/stat', encoding='ascii') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+        cpu = (int(fields[11]) + int(fields[12])) / _CLK_TCK   # utime, stime (fields 14, 15)
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+    if hwm is None:
+        return None
+    return hwm / 1024.0, cpu
+
+
 def start(argv: List[str], env: Dict[str, str], log_path: str, mode: str = 'w') -> subprocess.Popen:
     with open(log_path, mode, encoding='utf-8') as log:
         # own session: a terminal's Ctrl-C reaches the caller, which stops them in order;

@@ -363,7 +363,9 @@ def _rerun(plan: ReplayPlan, out: str, rate, timeout_s, retry_s, step_timeout_s,
     # The observer waits for u(k-1) at most u_wait_s before using the last command
     # (a sim that gave up on the MPC); in a replay u(k-1) always comes, so let it
     # wait as long as a step may take: a loaded machine must not change the numbers.
-    extra = {'observer': ['-p', f'u_wait_s:={step_timeout_s:g}'], 'mpc': []}
+    # Every status of the fresh nodes, one per sample (compared sample by sample).
+    extra = {'observer': ['-p', f'u_wait_s:={step_timeout_s:g}', '-p', 'diag_period_s:=0'],
+             'mpc': ['-p', 'diag_period_s:=0']}
     cmds = P.commands({role: (*NODE_OF[role], ['--ros-args', '--params-file', params,
                                                '-p', 'use_sim_time:=true', *extra[role]])
                        for role in plan.roles}, P.node_env())

@@ -5,7 +5,10 @@ CDR bytes, written by ``BagWriter``.  log_time = receive time on this node's
 clock: under ``use_sim_time`` that is the latest /clock this node received
 (so /clock(t_k) is logged at t_k), else the system clock.  publish_time =
 the DDS source timestamp rclpy reports in the MessageInfo (send time), else
-the receive time.
+the log time: a lockstep recorder takes no MessageInfo (publish_time = log_time
+= the sample time, as ``bagio.BagSink`` writes), so it can run on the
+EventsExecutor (``AUV_DIVE_EXECUTOR``, issue 16); in real time the source
+timestamps are kept (the deadline misses are read from them).
 
 A message byte-identical to the previous one on the same topic is a lockstep
 retransmission (see sim_node) and is not written twice.
@@ -66,7 +69,11 @@ RECORDER_DEPTH = 5000
 class RecorderNode(Node):
     def __init__(self, argv=None):
         super().__init__('recorder', automatically_declare_parameters_from_overrides=False)
-        self.sc, _mode, p = nc.setup_params(self, NODE_PARAMS)
+        self.sc, self.mode, p = nc.setup_params(self, NODE_PARAMS)
+        # The source timestamps (MessageInfo) matter in real time (deadline misses are read
+        # from them); a lockstep run is paced by the loop, and without MessageInfo the
+        # recorder can use the EventsExecutor (its callbacks take the message only, issue 16).
+        self.message_info = self.mode != 'lockstep' or nc.executor_kind() == 'single'
         bag = '' if p['bag'] is None else str(p['bag'])
         if bag.strip().lower() in ('', 'none'):
             raise nc.BadInput('bag: give the bag directory (-p bag:=DIR)')
@@ -110,6 +117,11 @@ class RecorderNode(Node):
                                      C.qos_profile(qos), raw=True)
 
     def _cb(self, topic):
+        if not self.message_info:
+            def on_data(data):
+                self._record(topic, data, None)
+            return on_data
+
         def on_msg(data, info):
             self._record(topic, data, info)
         return on_msg
@@ -151,7 +163,7 @@ class RecorderNode(Node):
                 if self.counts.get(t, 0) < n}
 
     def run(self, stop) -> int:
-        self.ex = ex = nc.make_executor(self, 'recorder', message_info=True)
+        self.ex = ex = nc.make_executor(self, 'recorder', message_info=self.message_info)
         t_graph = 0.0
         while not stop and self.write_error is None:
             ex.spin_once(timeout_sec=0.05)

@@ -52,7 +52,9 @@ SIM_TOPICS = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH, C.SEA_SURFA
 OWNED_TOPICS = SIM_TOPICS + (C.SIM_DIAGNOSTICS,)
 #: Samples between two foreign-participant checks (a graph query costs ~0.1 ms).
 FOREIGN_CHECK_EVERY = 500
-LOOP_TOPICS = (C.STATE_ESTIMATE, C.ELEVATOR_CMD, C.MPC_DIAGNOSTICS, C.OBSERVER_DIAGNOSTICS)
+#: Topics the observer and MPC publish once per answered sample (in a launched graph; the
+#: observer's diagnostics are at 1 Hz + changes there, issue 16: not counted).
+LOOP_TOPICS = (C.STATE_ESTIMATE, C.ELEVATOR_CMD, C.MPC_DIAGNOSTICS)
 
 _FAULT_WHAT = {'nan-measurement': 'NaN depth and pitch', 'drop-measurement': 'nothing (dropped)',
                'stale-measurement': 'the last good reading (frozen sensor)',
