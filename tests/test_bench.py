@@ -102,6 +102,32 @@ def test_nmpc_and_graph_entries_are_numbers(bench):
     assert r["dds"]["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
 
 
+def test_graph_contenders_memory_and_sweep(bench):
+    """Issue 16: both graph contenders ran interleaved, every node's peak RSS, an in-process
+    run's, and the sweep throughput are numbers; the rows are in bench.md."""
+    r, out = bench
+    g = r["lockstep_graph"]
+    assert set(g["contenders"]) == {"events", "single"}
+    for name, c in g["contenders"].items():
+        assert _positive(c["median"]), (name, c)
+        assert set(c["peak_rss_mb"]) == {"sim", "observer", "mpc", "recorder"}, c
+        # a Python node with rclpy and numpy takes tens of MB, not kB and not GB
+        assert all(10 < v < 4000 for v in c["peak_rss_mb"].values()), c["peak_rss_mb"]
+        assert all(_positive(v) for v in c["cpu_s"].values()), c["cpu_s"]
+    # the current graph sends fewer messages a step (observer statuses at 1 Hz + changes)
+    assert g["contenders"]["events"]["messages_per_step"] < g["contenders"]["single"]["messages_per_step"]
+    assert len(g["ratio_events_over_single"]["pairs"]) == len(g["contenders"]["events"]["runs"])
+    assert r["lockstep_steps_per_s"]["median"] == g["contenders"]["events"]["median"]
+    assert 10 < r["inprocess_peak_rss"]["peak_rss_mb"] < 4000, r["inprocess_peak_rss"]
+    sw = r["sweep"]
+    assert sw["runs"] == 2 and len(sw["run_cpu_s"]) == 2, sw
+    assert _positive(sw["runs_per_hour_per_core_wall"]) and _positive(sw["runs_per_hour_per_core_cpu"])
+    # a run cannot take less CPU than wall on one worker by more than the sampling slack
+    assert sw["runs_per_hour_per_core_cpu"] >= 0.5 * 3600.0 / max(sw["run_wall_s"])
+    md = (out / "bench.md").read_text()
+    assert "Peak RSS per node" in md and "runs/hour per core" in md and "interleaved" in md
+
+
 def test_scaling_covers_np_and_nu(bench):
     r, _ = bench
     sc = r["mpc_scaling"]

@@ -139,8 +139,27 @@ class Probe:
 
 # --- the lockstep graph equals the in-process loop ---------------------------------------
 LOCKSTEP_TOPICS = ("/clock", "/auv/measurement", "/auv/ground_truth", "/auv/wave_wrench",
-                   "/auv/state_estimate", "/auv/elevator_cmd", "/auv/mpc/diagnostics",
-                   "/auv/observer/diagnostics")
+                   "/auv/state_estimate", "/auv/elevator_cmd", "/auv/mpc/diagnostics")
+
+
+def _check_observer_statuses(bag, K, Ts_ns):
+    """The observer's statuses in a launched graph (issue 16): the 1 Hz heartbeat (every 100th
+    sample) and, in between, only a fault or a change of (level, fault, kind)."""
+    from auv_dive_msgs_py import bag as B
+    from auv_dive_msgs_py import contract as C
+    from auv_dive_msgs_py import convert as cv
+
+    got = [(cv.header_ns(m) // Ts_ns, cv.diagnostics_to_dict(m))
+           for _, _, _, _, m in B.read_messages(bag, topics=[C.OBSERVER_DIAGNOSTICS])]
+    ks = [k for k, _ in got]
+    assert ks == sorted(set(ks)) and set(range(0, K, 100)) <= set(ks), ks
+    assert len(ks) < K / 5, len(ks)
+    prev = None
+    for k, d in got:
+        key = (d["level"], d["values"].get("fault"), d["values"].get("kind"))
+        assert k % 100 == 0 or d["level"] != 0 or key != prev, (k, d)
+        prev = key
+    return len(ks)
 
 
 def _bag_rows(bag, Ts_ns):
@@ -171,6 +190,9 @@ def test_lockstep_graph_equals_inprocess(tmp_path):
     assert res["topics"]["/auv/reference"] == 1
     assert res["sim"]["complete"] is True and res["sim"]["timeouts"] == 0
     bag = res["bag"]
+    assert _check_observer_statuses(bag, K, sc.Ts_ns) == res["topics"]["/auv/observer/diagnostics"]
+    assert all(u["peak_rss_mb"] > 10 and u["cpu_s"] > 0 for u in res["usage"].values()), res["usage"]
+    assert set(res["usage"]) == {"sim", "observer", "mpc", "recorder"}
     assert os.path.isfile(os.path.join(bag, "metadata.yaml"))
 
     # the in-process loop of the same scenario, to 1e-9 (pitch crosses a quaternion: ~1 ulp)

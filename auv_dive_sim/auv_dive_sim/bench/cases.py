@@ -15,7 +15,11 @@
 * ``inprocess_steps_per_s``: the closed loop with waves (runner.simulate),
   without and with recording to a bag, set-up excluded;
 * ``lockstep_steps_per_s`` and ``realtime``: the four-node graph
-  (launcher.run_graph) in its own DDS domain on localhost;
+  (launcher.run_graph) in its own DDS domain on localhost; ``lockstep_graph``:
+  the lockstep runs of the current graph and of the graph before issue 16,
+  interleaved, with every node's peak RSS and CPU time (``resources``);
+* ``inprocess_peak_rss`` and ``sweep``: peak RSS of an in-process run, and
+  runs/hour per core of a sweep of a 60 s wave case (``resources``);
 * ``mpc_scaling``: MPC-NMOL step time against Np and Nu (figure
   ``figures/bench_mpc_scaling.png``).
 
@@ -32,6 +36,7 @@ import platform
 import pstats
 import random
 import shutil
+import subprocess
 import tempfile
 import time
 from dataclasses import asdict
@@ -57,13 +62,14 @@ _PLAN = {
     "observer_passes": (2, 5),
     "inprocess_runs": (1, 3),
     "inprocess_duration_s": (12.0, 30.0),   # > 10 s: the runner reports progress every 1000 steps
-    "lockstep_runs": (1, 2),
+    "lockstep_runs": (1, 3),                # per contender, interleaved (resources.CONTENDERS)
     "lockstep_duration_s": (1.0, 20.0),
     "realtime_duration_s": (3.0, 30.0),
     "scaling_budget_s": (0.3, 3.0),         # per (Np, Nu) point
     "scaling_Np": ((10, 30, 100, 300), (10, 20, 30, 50, 75, 100, 150, 200, 300)),
     "scaling_Nu": ((1, 2, 5, 10), (1, 2, 3, 4, 5, 6, 8, 10)),
     "profile_steps": (300, 2000),
+    "sweep_seeds": (2, 4),                  # runs of the 60 s wave case timed for the sweep throughput
 }
 
 
@@ -419,25 +425,22 @@ def _bench_graph(plan, tmp: str, domain: int) -> tuple[dict, dict]:
 
     from ..graph.launcher import run_graph
 
+    from .resources import graph_contenders
+
     env = _graph_env(domain)
-    lock: dict
-    runs = []
-    for i in range(plan["lockstep_runs"]):
-        sc = Scenario(case=2, duration=plan["lockstep_duration_s"])
-        r = run_graph(sc, os.path.join(tmp, f"lockstep{i}"), mode="lockstep", extra_env=env)
-        sim = r.get("sim", {})
-        runs.append({"steps_per_s": float(sim["steps_per_s"]), "steps": int(sim.get("steps", sc.steps)),
-                     "timeouts": int(sim.get("timeouts", 0)), "retries": int(sim.get("retries", 0)),
-                     "wall_incl_startup_s": float(r["wall_s"])})
-        shutil.rmtree(os.path.join(tmp, f"lockstep{i}"), ignore_errors=True)
-    lock = {"median": float(np.median([r["steps_per_s"] for r in runs])), "runs": runs,
-            "duration_s": plan["lockstep_duration_s"],
-            "note": "sim node's loop rate (graph start-up excluded); 4 processes, recorder on"}
+    graph = graph_contenders(plan, tmp, env)
+    runs = graph["contenders"]["events"]["runs"]
+    lock = {"median": graph["contenders"]["events"]["median"],
+            "runs": [{k: v for k, v in r.items() if k != "usage"} for r in runs],
+            "duration_s": plan["lockstep_duration_s"], "graph": graph,
+            "note": "sim node's loop rate (graph start-up excluded); 4 processes, recorder on; "
+                    "the current graph (contender 'events', see lockstep_graph)"}
     sc = Scenario(case=2, duration=plan["realtime_duration_s"])
     d = os.path.join(tmp, "realtime")
     r = run_graph(sc, d, mode="realtime", extra_env=env)
     sim = r.get("sim", {})
     rt = {**_realtime_facts(r["bag"], sc.Ts), "duration_s": sc.duration, "steps": int(sim.get("steps", 0)),
+          "usage": r.get("usage", {}),
           "sim_tick_late_ms": {"median": sim.get("late_ms_median"), "p99": sim.get("late_ms_p99"),
                                "max": sim.get("late_ms_max")},
           "commands_received_by_sim": sim.get("commands_received")}
@@ -485,7 +488,7 @@ def _bench_profiles(log, sc, model, ref, plan) -> dict:
 
 
 # --------------------------------------------------------------------- main
-BENCH_SECTIONS = 9   # the lap() calls of _measure, for the progress callback
+BENCH_SECTIONS = 10   # the lap() calls of _measure, for the progress callback
 
 
 class _Laps:
@@ -584,11 +587,22 @@ def _measure(result: dict, plan: dict, series: dict, lap, tmp: str) -> None:
     # 6. the node graph
     domain = _bench_domain()
     lock, rt = _bench_graph(plan, tmp, domain)
+    result["lockstep_graph"] = lock.pop("graph")
     result["lockstep_steps_per_s"] = lock
     result["realtime"] = rt
     result["dds"] = {"ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     lap("graph")
-    # 7. where the time goes
+    # 7. memory of an in-process run, and what a sweep delivers per core (issue 16)
+    from .resources import inprocess_peak_rss, sweep_throughput
+
+    for key, fn in (("inprocess_peak_rss", lambda: inprocess_peak_rss(plan["lockstep_duration_s"])),
+                    ("sweep", lambda: sweep_throughput(plan, tmp))):
+        try:
+            result[key] = fn()
+        except (RuntimeError, OSError, subprocess.SubprocessError) as e:
+            result[key] = _skip(e)
+    lap("resources")
+    # 8. where the time goes
     result["profile"] = _bench_profiles(log, sc, model, ref, plan)
     lap("profile")
 

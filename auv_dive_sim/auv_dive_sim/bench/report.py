@@ -17,7 +17,7 @@ TARGETS = {
     "nroo_step_median_us": ("<=", 100.0, "us", "NROO update, median"),
     "foo_step_median_us": ("<=", 100.0, "us", "FOO update, median"),
     "inprocess_steps_per_s": (">=", 2000.0, "steps/s", "in-process closed loop with waves"),
-    "lockstep_steps_per_s": (">=", 400.0, "steps/s", "node graph, lockstep"),
+    "lockstep_steps_per_s": (">=", 500.0, "steps/s", "node graph, lockstep"),
     "realtime_deadline_miss_fraction": ("<=", 0.01, "", "node graph, real time: missed deadlines"),
 }
 
@@ -221,13 +221,42 @@ def bench_table_markdown(result: dict) -> str:
                            f"Real time ({rt.get('duration_s', '?')} s): deadline misses", entry=rt))
     if "period_jitter_p99_ms" in rt:
         rows.append(f"| Real time: period jitter p99 | {_fmt(rt['period_jitter_p99_ms'], 'ms')} | - | - |  |")
+    rows += _resource_rows(result)
     env = result.get("environment", {})
     foot = (f"\n{env.get('cpus', '?')} CPUs ({env.get('cpu', '?')}), Python {env.get('python', '?')}, "
             f"numpy {env.get('numpy', '?')}, BLAS {env.get('blas', '?')} pinned to 1 thread; "
-            f"load average {env.get('loadavg_start', '?')} at start. "
+            f"load average {env.get('loadavg_start', '?')} at start, {env.get('loadavg_end', '?')} at the end "
+            "(1, 5, 15 min). "
             f"{'Quick run (small sizes). ' if result.get('quick') else ''}"
             "Peers were measured elsewhere (4-state diving problem, 2 vCPU), not in this run.\n")
     return "\n".join(rows) + "\n" + foot
+
+
+def _resource_rows(result: dict) -> list:
+    """Table rows of issue 16: the graph before/after (interleaved), peak RSS, sweep throughput."""
+    rows = []
+    g = result.get("lockstep_graph") or {}
+    c = g.get("contenders", {})
+    if "single" in c:
+        ratio = (g.get("ratio_events_over_single") or {}).get("median")
+        rows.append(f"| Node graph, lockstep, before issue 16 (interleaved) | {_fmt(c['single']['median'], 'steps/s')} "
+                    f"(now {ratio:.2f}x) | - | - |  |" if ratio else
+                    f"| Node graph, lockstep, before issue 16 | {_fmt(c['single']['median'], 'steps/s')} | - | - |  |")
+    if "events" in c:
+        rss = c["events"]["peak_rss_mb"]
+        rows.append("| Peak RSS per node (sim / observer / mpc / recorder) | " + " / ".join(
+            f"{rss[r]:.0f}" if rss.get(r) is not None else "n/a" for r in ("sim", "observer", "mpc", "recorder"))
+            + " MB | - | - |  |")
+    ip = result.get("inprocess_peak_rss") or {}
+    rows.append(f"| Peak RSS, in-process run | {ip['peak_rss_mb']:.0f} MB | - | - |  |" if "peak_rss_mb" in ip
+                else f"| Peak RSS, in-process run | {_reason(ip)} | - | - |  |")
+    sw = result.get("sweep") or {}
+    if "runs_per_hour_per_core_cpu" in sw:
+        rows.append(f"| Sweep, 60 s wave case, runs/hour per core (wall / CPU) | "
+                    f"{sw['runs_per_hour_per_core_wall']:,.0f} / {sw['runs_per_hour_per_core_cpu']:,.0f} | - | - |  |")
+    else:
+        rows.append(f"| Sweep, 60 s wave case, runs/hour per core | {_reason(sw)} | - | - |  |")
+    return rows
 
 
 def bench_markdown_document(result: dict) -> str:
@@ -257,5 +286,8 @@ def bench_markdown_document(result: dict) -> str:
             for row in prof[key]:
                 lines.append(f"| `{row['function']}` | {row['calls']} | {100 * row['own_share']:.0f} % |")
             lines += [""]
+    from .resources import resources_markdown
+
+    lines += resources_markdown(result)
     lines += ["![step times](figures/bench_step_times.png)", ""]
     return "\n".join(lines)
