@@ -93,6 +93,24 @@ def prediction_matrices(Abar: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int,
     return Prediction(Psi=Psi, Gamma=Gamma, Theta=Theta, offset=offset)
 
 
+def ramp_matrix(Np: int, Nu: int, block: int = 1) -> np.ndarray:
+    """S (Nu Np, Np) with Theta_j = S_j h, h = [C B; C Abar B; ...; C Abar^(Np-1) B] the
+    Markov parameters: the blocked ramp of eq. (49)/(51) as one fixed 0/1/2/... matrix.
+
+    Output block i of column j of Theta is sum_{s0 <= s < s1} Gam[i - s] with
+    Gam[m] = sum_{l <= m} h[l] (``prediction_matrices``), i.e. h[l] counted
+    once per s in [s0, s1) with s <= i - l: an integer count, built once.
+    """
+    S = np.zeros((Nu, Np, Np))
+    i = np.arange(Np)[:, None]
+    l = np.arange(Np)[None, :]
+    for j in range(Nu):
+        s0, s1 = j * block, (j + 1) * block
+        # number of s in [s0, min(s1, i - l + 1))
+        S[j] = np.clip(np.minimum(s1, i - l + 1) - s0, 0, None)
+    return S.reshape(Nu * Np, Np)
+
+
 def simulate_linear(Abar: np.ndarray, B: np.ndarray, C: np.ndarray, x0: np.ndarray,
                     u_prev: float, du: np.ndarray, Np: int, c: np.ndarray | None = None,
                     block: int = 1) -> np.ndarray:
