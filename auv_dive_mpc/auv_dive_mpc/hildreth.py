@@ -231,3 +231,110 @@ def solve_exact(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray) 
     status = "optimal" if ok else ("infeasible" if flag == -1 else f"daqp-exitflag-{flag}")
     return QPResult(x, lam, int(info.get("iterations", 0)) if isinstance(info, dict) else 0,
                     bool(ok), viol, int(np.count_nonzero(np.abs(lam) > 0)), status)
+
+
+def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_iter: int,
+              tol: float, polish: bool, polish_feas_tol: float = 1e-10):
+    """``hildreth`` for two decision variables and a few rows, in Python floats (the MPC
+    box QP of Nu = 2: numpy's per-call overhead would dominate).  Same sweeps, stopping
+    test, polish and result as ``hildreth`` given Einv (a 2x2 as a tuple of 4), eta =
+    -E^-1 F, the rows of M (pairs), gamma and the warm start; the caller has done step (d).
+    Returns (u0, u1, lam, iterations, converged, max_violation)."""
+    i00, i01, i10, i11 = Einv
+    e0, e1 = eta
+    m = len(M)
+    # P = E^-1 M' (columns p_i), H = M P, K = gamma - M eta
+    P = [(i00 * a + i01 * b, i10 * a + i11 * b) for a, b in M]
+    H = [[a * p0 + b * p1 for (p0, p1) in P] for a, b in M]
+    K = [g - (a * e0 + b * e1) for (a, b), g in zip(M, gamma)]
+    lam = [x if x > 0.0 and math.isfinite(x) else 0.0 for x in lam0]
+    diag = [H[i][i] for i in range(m)]
+    rng = range(m)
+    tol2 = tol * tol
+    last = None
+    tried = set()
+    converged = False
+    it = 0
+    for it in range(1, max_iter + 1):
+        dsq = 0.0
+        nsq = 0.0
+        for i in rng:
+            hii = diag[i]
+            if hii <= ZERO_ROW:
+                continue
+            hi = H[i]
+            s = K[i]
+            for j in rng:
+                s += hi[j] * lam[j]
+            old = lam[i]
+            new = old - s / hii
+            if new < 0.0:
+                new = 0.0
+            d = new - old
+            dsq += d * d
+            nsq += new * new
+            lam[i] = new
+        if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
+            converged = True
+            break
+        if not math.isfinite(nsq):
+            break
+        if polish:
+            support = tuple(i for i in rng if lam[i] > 0.0)
+            if support and support == last and support not in tried:
+                tried.add(support)
+                pl = _polish2(H, K, eta, P, M, gamma, support, polish_feas_tol)
+                if pl is not None:
+                    lam = pl
+                    converged = True
+                    break
+            last = support
+    if not all(math.isfinite(x) for x in lam):
+        lam = [0.0] * m
+        converged = False
+    u0 = e0 - sum(P[i][0] * lam[i] for i in rng)
+    u1 = e1 - sum(P[i][1] * lam[i] for i in rng)
+    viol = 0.0
+    for (a, b), g in zip(M, gamma):
+        v = a * u0 + b * u1 - g
+        if v > viol:
+            viol = v
+    return u0, u1, lam, it, converged, viol
+
+
+def _polish2(H, K, eta, P, M, gamma, support, feas_tol):
+    """``_polish`` in floats for 2 variables (support of 1 or 2 rows in closed form)."""
+    if len(support) > 2:        # > 2 rows on 2 variables: dependent; the numpy path decides
+        lam = _polish(np.array(H), np.array(K), np.array(eta), np.array(P).T, np.array(M),
+                      np.array(gamma), support, feas_tol)
+        return None if lam is None else lam.tolist()
+    if len(support) == 1:
+        a = support[0]
+        h = H[a][a]
+        if h == 0.0:
+            return None
+        lamA = [-K[a] / h]
+        res = abs(h * lamA[0] + K[a])
+        nK = abs(K[a])
+    else:
+        a, b = support
+        h00, h01, h10, h11 = H[a][a], H[a][b], H[b][a], H[b][b]
+        det = h00 * h11 - h01 * h10
+        if det == 0.0:
+            return None
+        ka, kb = -K[a], -K[b]
+        lamA = [(h11 * ka - h01 * kb) / det, (h00 * kb - h10 * ka) / det]
+        res = math.hypot(h00 * lamA[0] + h01 * lamA[1] - ka, h10 * lamA[0] + h11 * lamA[1] - kb)
+        nK = math.hypot(ka, kb)
+    if not all(math.isfinite(x) for x in lamA) or min(lamA) < 0.0:
+        return None
+    if res > 1e-9 * (1.0 + nK):
+        return None
+    u0 = eta[0] - sum(P[i][0] * l for i, l in zip(support, lamA))
+    u1 = eta[1] - sum(P[i][1] * l for i, l in zip(support, lamA))
+    if max(a_ * u0 + b_ * u1 - g for (a_, b_), g in zip(M, gamma)) > feas_tol:
+        return None
+    lam = [0.0] * len(K)
+    for i, l in zip(support, lamA):
+        lam[i] = l
+    return lam

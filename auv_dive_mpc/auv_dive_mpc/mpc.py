@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import FEAS_TOL, ControllerBase, StepResult
-from .hildreth import QPResult, hildreth, solve_exact
+from .hildreth import QPResult, hildreth, hildreth2, solve_exact
 from .linearise import linearise_fast
 from .prediction import output_powers, prediction_matrices, ramp_matrix
 from .tuning import MpcConfig
@@ -223,7 +223,13 @@ class MpcNmol(ControllerBase):
             else:                                                # step (d)
                 return QPResult(np.array([eta0, eta1]), np.zeros(len(gamma)), 0, True, 0.0, 0,
                                 "unconstrained")
-            Einv = np.array([[i00, i01], [i10, i11]])
+            Ml, gl = M.tolist(), gamma.tolist()
+            u0, u1, lam, it, conv, viol = hildreth2(
+                (i00, i01, i10, i11), (eta0, eta1), Ml, gl, self.lam_full[idx].tolist(),
+                cfg.hildreth_max_iter, cfg.hildreth_tol, cfg.hildreth_polish)
+            lam_a = np.array(lam)
+            return QPResult(np.array([u0, u1]), lam_a, it, conv, viol,
+                            sum(1 for x in lam if x > 0.0), "optimal" if conv else "max-iter")
         else:
             Einv = np.linalg.inv(E)
         return hildreth(E, F, M, gamma, self.lam_full[idx], cfg.hildreth_max_iter, cfg.hildreth_tol,

@@ -1,0 +1,118 @@
+"""Issue 16: the MPC-NMOL fast path (box-only QP checked against the output rows,
+Theta = S h, Hildreth in floats for Nu = 2) gives the commands of the full path
+(``MpcNmol(reference=True)``: every step through build_qp and the full constraint
+builder) to 1e-9 rad, on recorded closed-loop states and in closed loop."""
+import numpy as np
+import pytest
+
+from auv_dive_msgs_py.model import get_model
+from auv_dive_msgs_py.scenario import Scenario
+from auv_dive_mpc import TUNINGS, mpc
+from auv_dive_mpc.disturbance import build_controller
+from auv_dive_mpc.hildreth import hildreth, hildreth2
+from auv_dive_mpc.linearise import linearise
+from auv_dive_mpc.prediction import prediction_matrices, ramp_matrix
+
+TOL = 1e-9
+
+
+@pytest.mark.parametrize("Np,Nu,block", [(60, 2, 15), (30, 2, 1), (37, 4, 3), (5, 5, 1), (1, 1, 1)])
+def test_ramp_matrix_gives_theta(Np, Nu, block):
+    m = get_model("remus").resampled(0.1)
+    Abar, c = linearise(m, np.array([0.3, -0.1, 2.0, 0.2]), "affine")
+    pr = prediction_matrices(Abar, m.B, m.C, Np, Nu, c, block)
+    h = np.stack([m.C @ np.linalg.matrix_power(Abar, l) @ m.B for l in range(Np)])   # (Np, 2)
+    T3 = (ramp_matrix(Np, Nu, block) @ h).reshape(Nu, Np, 2)
+    Theta = T3.transpose(1, 2, 0).reshape(2 * Np, Nu)
+    assert np.max(np.abs(Theta - pr.Theta)) <= 1e-12 * np.max(np.abs(pr.Theta))
+
+
+def test_hildreth2_equals_hildreth_on_random_box_qps():
+    rng = np.random.default_rng(3)
+    n_active = 0
+    for _ in range(300):
+        A = rng.normal(size=(2, 2))
+        E = A @ A.T + 0.1 * np.eye(2)
+        F = rng.normal(size=2) * 3
+        M = np.vstack([-np.eye(2), np.eye(2), rng.normal(size=(rng.integers(0, 4), 2))])
+        gamma = np.abs(rng.normal(size=len(M))) * 0.5
+        Ei = np.linalg.inv(E)
+        eta = -(Ei @ F)
+        if np.all(M @ eta <= gamma + 1e-12):
+            continue
+        lam0 = np.where(rng.random(len(M)) < 0.3, rng.random(len(M)), 0.0)
+        for polish in (False, True):
+            ref = hildreth(E, F, M, gamma, lam0, 1000, 1e-10, Einv=Ei, polish=polish)
+            u0, u1, lam, it, conv, viol = hildreth2(tuple(Ei.ravel()), tuple(eta), M.tolist(),
+                                                    gamma.tolist(), lam0.tolist(), 1000, 1e-10, polish)
+            assert conv == ref.converged
+            assert np.max(np.abs(np.array([u0, u1]) - ref.u)) <= 1e-9
+            assert np.max(np.abs(np.array(lam) - ref.lam)) <= 1e-7 * (1 + np.max(ref.lam))
+            n_active += ref.active > 0
+    assert n_active > 100
+
+
+def _replay(sc, pitch_bound_frac=None):
+    """(fast deltas, reference deltas, fast-path steps) on the states of a recorded run of sc;
+    ``pitch_bound_frac``: pitch bounds at that fraction of the run's largest |theta^|."""
+    from auv_dive_sim.runner import simulate
+
+    log = simulate(sc)
+    ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
+    over = {}
+    if pitch_bound_frac is not None:
+        b = pitch_bound_frac * float(np.max(np.abs(log.xhat[:, 3])))
+        over = {"theta_min_rad": -b, "theta_max_rad": b}
+    cs = [build_controller(sc, **over)[0] for _ in range(2)]
+    cs[1].reference = True
+    taken = [0]
+    orig = cs[0]._fast
+
+    def counted(x, r):
+        res = orig(x, r)
+        taken[0] += res is not None
+        return res
+
+    cs[0]._fast = counted
+    out = np.zeros((2, len(log.t)))
+    for k in range(len(log.t)):
+        for i, c in enumerate(cs):
+            c.set_past(float(log.delta_cmd[k - 1]) if k else 0.0, np.array(log.xhat[k - 1]) if k else None)
+            if log.dist is not None:
+                c.set_disturbance(log.dist[k])
+            out[i, k] = c.step(log.xhat[k], ref).delta
+    return out[0], out[1], taken[0], log
+
+
+@pytest.mark.slow
+def test_fast_commands_equal_reference_on_recorded_states():
+    sc = Scenario(case=2, duration=6.0)
+    fast, full, taken, log = _replay(sc)
+    assert np.max(np.abs(fast - full)) <= TOL
+    assert np.max(np.abs(fast - log.delta_cmd)) <= TOL
+    assert taken > 0.9 * len(fast)        # the fast path is the common one
+
+
+@pytest.mark.slow
+def test_fast_commands_equal_reference_with_binding_pitch_rows():
+    # pitch bounds inside the run's pitch range bind: the fast path must hand those steps over
+    sc = Scenario(case=1, duration=4.0)
+    fast, full, taken, _ = _replay(sc, 0.7)
+    assert np.max(np.abs(fast - full)) <= TOL
+    assert 0 < taken < len(fast)          # both paths are exercised
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [1, 2, 3])
+def test_closed_loop_equals_reference(case, monkeypatch):
+    from auv_dive_sim.runner import simulate
+
+    sc = Scenario(case=case, duration=4.0)
+    fast = simulate(sc)
+    orig = mpc.MpcNmol.__init__
+    monkeypatch.setattr(mpc.MpcNmol, "__init__",
+                        lambda self, model, config, reference=False: orig(self, model, config, reference=True))
+    full = simulate(sc)
+    assert TUNINGS["default"].qp_solver == "hildreth"
+    assert np.max(np.abs(fast.delta_cmd - full.delta_cmd)) <= TOL
+    assert np.max(np.abs(fast.x - full.x)) <= TOL
