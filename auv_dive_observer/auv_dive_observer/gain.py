@@ -89,6 +89,22 @@ def _synth_cached(kind, A_b, C_b, D_b, D_shape, A_shape, C_shape, Lg, condition,
     return _lmi.synthesize_foo(A, C, D, Lg, condition=condition, disk_radius=disk_radius)
 
 
+#: Synthesised gains by _synth_cached arguments: what this process computed (exported
+#: to sweep workers) and what a parent process seeded (``seed_synth_cache``).
+_COMPUTED: dict = {}
+_SEEDED: dict = {}
+
+
+def synth_cache_items() -> dict:
+    """The gains this process synthesised, {arguments: GainResult} (picklable)."""
+    return dict(_COMPUTED)
+
+
+def seed_synth_cache(items: dict) -> None:
+    """Use gains computed elsewhere (a sweep's parent) instead of re-running the LMI."""
+    _SEEDED.update(items)
+
+
 def paper_certificate(model, channel: str = "printed") -> _lmi.GainResult:
     """The printed (P, Y, eps1, gamma1) of eq. (73) checked on LMI (20); G = P^-1 Y (74)."""
     part = model_partition(model, channel)
@@ -113,7 +129,11 @@ def synthesize(kind: str, model, *, channel: str = DEFAULT_CHANNEL, Lg: float = 
     Lg = float(Lg)
     if not np.isfinite(Lg) or Lg < 0:
         raise BadInput(f"Lipschitz constant L_g must be finite and >= 0, got {Lg!r}")
-    return _synth_cached(kind, *_key(model, channel), Lg, condition, float(disk_radius))
+    args = (kind, *_key(model, channel), Lg, condition, float(disk_radius))
+    got = _SEEDED.get(args)
+    if got is None:
+        got = _COMPUTED[args] = _synth_cached(*args)
+    return got
 
 
 def observer_gain(kind: str, model, method: str = "paper", **opts) -> _lmi.GainResult:

@@ -64,9 +64,40 @@ def run_task(task: dict) -> dict:
     return row
 
 
-def _init_worker() -> None:
+def gain_seeds(tasks: list) -> dict:
+    """The observer gains the tasks' distinct scenarios synthesise (LMI, ~2.4 s each),
+    computed once here for the workers' caches (``_init_worker``).  Scenarios whose
+    estimator needs no synthesis (the default offset-free NROO: a Riccati gain) add nothing."""
+    from auv_dive_msgs_py.errors import BadInput
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_observer import gain
+    from auv_dive_observer.estimators import build_estimator
+
+    seen = set()
+    for t in tasks:
+        kw = t["kwargs"]
+        try:
+            sc = Scenario(**kw)
+        except (BadInput, TypeError, ValueError):   # the run reports its own error
+            continue
+        key = (sc.plant, sc.Ts, sc.observer, sc.gain_method)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            build_estimator(sc)
+        except BadInput:
+            continue
+    return gain.synth_cache_items()
+
+
+def _init_worker(seeds: dict | None = None) -> None:
     # Ctrl-C reaches the whole process group; only the parent acts on it.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if seeds:
+        from auv_dive_observer import gain
+
+        gain.seed_synth_cache(seeds)
     os.environ.update(PIN_ENV)
     try:
         from threadpoolctl import threadpool_limits
@@ -95,8 +126,9 @@ def run_local(tasks: list, on_row, workers: int) -> None:
     workers = min(workers, len(tasks))
     saved = {k: os.environ.get(k) for k in PIN_ENV}
     os.environ.update(PIN_ENV)   # the children read it before they import numpy
+    seeds = gain_seeds(tasks)
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_init_worker)
+                             initializer=_init_worker, initargs=(seeds,))
     try:
         futures = {ex.submit(run_task, t): t for t in tasks}
         pending = set(futures)

@@ -1,0 +1,42 @@
+"""Issue 16: a sweep's parent synthesises each distinct observer gain once and seeds the
+workers' cache (engines.gain_seeds / _init_worker): no LMI per worker process."""
+import pickle
+
+import numpy as np
+import pytest
+
+
+@pytest.mark.slow
+def test_gain_seeds_reach_a_fresh_process_cache():
+    from auv_dive_msgs_py.model import get_model
+    from auv_dive_observer import gain
+    from auv_dive_sim.campaign import engines
+
+    tasks = [{"id": i, "kwargs": {"observer": "foo", "seed": i, "duration": 1.0}} for i in range(3)]
+    seeds = engines.gain_seeds(tasks)
+    assert len(seeds) == 1                      # one distinct model and gain: one synthesis
+    seeds = pickle.loads(pickle.dumps(seeds))   # as the spawn initializer receives them
+    (args, res), = seeds.items()
+    # a worker: the cache is seeded, synthesize returns the parent's gain without the LMI
+    gain._synth_cached.cache_clear()
+    saved = dict(gain._SEEDED)
+    try:
+        gain._SEEDED.clear()
+        engines._init_worker(seeds)
+        got = gain.synthesize("foo", get_model("remus", 0.01))
+        assert gain._synth_cached.cache_info().misses == 0
+        assert np.array_equal(got.gain, res.gain)
+    finally:
+        gain._SEEDED.clear()
+        gain._SEEDED.update(saved)
+        import signal
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def test_default_scenario_needs_no_synthesis():
+    from auv_dive_sim.campaign import engines
+    from auv_dive_observer import gain
+
+    before = set(gain.synth_cache_items())
+    engines.gain_seeds([{"id": 0, "kwargs": {"duration": 1.0}}])
+    assert set(gain.synth_cache_items()) == before   # offset-free NROO: Riccati gain, no LMI
