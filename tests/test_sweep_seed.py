@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 
-@pytest.mark.slow
 def test_gain_seeds_reach_a_fresh_process_cache():
     from auv_dive_msgs_py.model import get_model
     from auv_dive_observer import gain
