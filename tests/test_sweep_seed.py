@@ -13,8 +13,9 @@ def test_gain_seeds_reach_a_fresh_process_cache():
 
     tasks = [{"id": i, "kwargs": {"observer": "foo", "seed": i, "duration": 1.0}} for i in range(3)]
     seeds = engines.gain_seeds(tasks)
-    assert len(seeds) == 1                      # one distinct model and gain: one synthesis
-    seeds = pickle.loads(pickle.dumps(seeds))   # as the spawn initializer receives them
+    foo = {a: r for a, r in seeds.items() if a[0] == "foo"}
+    assert len(foo) == 1                        # one distinct model and gain: one synthesis
+    seeds = pickle.loads(pickle.dumps(foo))     # as the spawn initializer receives them
     (args, res), = seeds.items()
     # a worker: the cache is seeded, synthesize returns the parent's gain without the LMI
     gain._synth_cached.cache_clear()
