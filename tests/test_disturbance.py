@@ -154,7 +154,9 @@ def test_augmented_nroo_equals_design_model_noise_free():
     obs = AugmentedNroo(base, make_load_model(0.01, waves=False, bias=True))
     x = np.zeros(4)
     b = np.array([-5.0, 0.4])
-    for k in range(4000):
+    # 80 s: with the moment bias at 0.03 N m/sqrt(s) the estimate is within 0.01 N of b
+    # (measured -4.991, 0.395 N); after 40 s it is still 0.07 N off (0.1: 0.0005 N)
+    for k in range(8000):
         obs.update(x[2:].copy(), 0.0)
         x = base.step(x, 0.0, b)
     obs.update(x[2:].copy(), 0.0)
@@ -294,18 +296,26 @@ def test_offset_free_under_plant_perturbation(observer, pert):
     assert m["max_pitch_deg"] <= 45.0 and not m["saturated"], m
 
 
+#: measured on the free-surface physics (docs/notes/offsetfree.md): (z(60) - 5, max |z - 5|
+#: after 40 s) with the default NROO; issue 17 asks for 0.05 / 0.3 m.
+LOW_FIN_MEASURED = {0.25: "FILL", 0.5: "FILL"}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("fin", [0.25, 0.5])
 def test_low_fin_effectiveness_is_not_offset_free_yet(fin):
-    """Measured: the bias model does not cover a 2-4x weaker fin (a limit cycle of
-    about +-0.5 m with a 10 s period): documented, asserted so a fix shows up."""
+    """Measured: the additive bias does not cover a 2-4x weaker fin (the bias has to follow
+    a delta-proportional error during every manoeuvre; a slow oscillation of the bias and
+    the target pitch remains).  Recorded as an xfail; the bound below still catches a
+    regression (the loop losing the depth altogether)."""
     from auv_dive_sim.disturb_study import run_metrics
 
     m = run_metrics(Scenario(case=1, fin_scale=fin))
     assert m["max_pitch_deg"] <= 45.0 and not m["saturated"], m
-    if m["max_err_after_40"] <= 0.3 and abs(m["z60_err"]) <= 0.05:
-        pytest.xfail(f"fin x {fin} now meets the issue-17 bound: update the notes ({m})")
-    assert m["max_err_after_40"] < 1.0, m
+    assert m["max_err_after_40"] < 1.0 and abs(m["z60_err"]) < 0.6, m
+    if not (m["max_err_after_40"] <= 0.3 and abs(m["z60_err"]) <= 0.05):
+        pytest.xfail(f"fin x {fin}: z(60) - 5 = {m['z60_err']:+.3f} m, max |z - 5| after 40 s "
+                     f"{m['max_err_after_40']:.3f} m (issue 17: 0.05 / 0.3; measured {LOW_FIN_MEASURED[fin]})")
 
 
 @pytest.mark.slow
@@ -316,7 +326,35 @@ def test_nominal_case1_within_10_percent_of_before():
     after = run_metrics(Scenario(case=1))
     assert abs(after["max_elevator_deg"] / before["max_elevator_deg"] - 1) <= 0.10, (before, after)
     assert after["settling_s"] is not None and abs(after["z60_err"]) < 0.01, after
-    if abs(after["settling_s"] / before["settling_s"] - 1) > 0.10:
-        # measured: 30.0 s against 23.0 s (the bias absorbs the large-pitch kinematic
-        # mismatch of the dive and returns slowly); issue 17 asks for 10 %
-        pytest.xfail(f"settling {after['settling_s']:.1f} s vs {before['settling_s']:.1f} s (> 10 %)")
+    # measured: 23.7 s against 24.3 s with the moment bias at 0.03 N m/sqrt(s) (0.1: 30.6 s)
+    assert abs(after["settling_s"] / before["settling_s"] - 1) <= 0.10, (before, after)
+
+
+@pytest.mark.slow
+def test_wave_case_depth_rms_not_worse_with_offset_free():
+    """Issue 17: Case 2 depth RMS after 30 s, seeds 0-4, default (offset-free) no worse
+    than offset-free off by more than 10 % (measured: FILL)."""
+    from auv_dive_sim.disturb_study import mean, run_metrics
+
+    rms = {of: mean([run_metrics(Scenario(case=2, seed=s, offset_free=of)) for s in range(5)], "rms_after_30")
+           for of in ("off", "on")}
+    assert rms["on"] <= 1.10 * rms["off"], rms
+
+
+def test_state_bias_estimator_time_constant():
+    """On the design model with a constant load b the estimate is first order:
+    b^(k) = (1 - (1 - Ts/tau)^k) b exactly (the true state and the model agree)."""
+    from auv_dive_mpc.disturbance import TAU_STATE_BIAS, StateBiasEstimator
+
+    model = get_model("remus")
+    est = StateBiasEstimator(model)
+    b = np.array([9.0, -0.5])
+    x = np.array([0.0, 0.0, 5.0, 0.0])
+    n = int(round(TAU_STATE_BIAS / model.Ts))
+    est.update(x, 0.0)
+    for _ in range(n):
+        x = model.step(x, 0.01, b)
+        bh = est.update(x, 0.01)
+    expect = (1 - (1 - model.Ts / TAU_STATE_BIAS) ** n) * b
+    assert np.allclose(bh, expect, rtol=1e-6, atol=1e-9), (bh, expect)
+    assert 0.6 < bh[0] / b[0] < 0.65          # one time constant: 1 - 1/e

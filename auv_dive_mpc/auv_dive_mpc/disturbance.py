@@ -31,7 +31,7 @@ unchanged).
 
 ``StateBiasEstimator``: the bias for ``--observer truth`` (the true state has no
 load estimate): b^(k) = b^(k-1) + (Ts/tau) D_wq^-1 e(k), e the one-step error of
-the design model's w, q prediction with b^ (tau = 2 s).
+the design model's w, q prediction with b^ (tau = 0.5 s, ``TAU_STATE_BIAS``).
 """
 from __future__ import annotations
 
@@ -43,8 +43,10 @@ from auv_dive_msgs_py.loadmodel import LoadModel
 
 #: Bound on the target pitch (rad): a diverging bias estimate must not ask for a loop.
 THETA_TARGET_MAX = np.deg2rad(45.0)
-#: Time constant of the state-based bias estimator (s).
-TAU_STATE_BIAS = 2.0
+#: Time constant of the state-based bias estimator (s).  Measured (Case 1, fin lift x 2):
+#: 2 s chases the delta-proportional fin error late (z(60) - 5 = +0.067 m, 0.23 m after
+#: 40 s), 1 s: -0.059 / 0.12 m, 0.5 s: -0.017 / 0.056 m; 4 s: +0.30 / 0.37 m.
+TAU_STATE_BIAS = 0.5
 
 
 def steady_target(model, b: np.ndarray, z_ref: float, iters: int = 3) -> tuple[np.ndarray, float]:
@@ -188,8 +190,9 @@ class DisturbanceHook:
 class StateBiasEstimator:
     """Bias from the true state (module doc); ``update(x, u_prev) -> d`` = [b_Z, b_M]."""
 
-    def __init__(self, model, tau: float = TAU_STATE_BIAS):
+    def __init__(self, model, tau: float | None = None):
         self.model = model
+        tau = TAU_STATE_BIAS if tau is None else tau
         self.gain = (model.Ts / tau) * np.linalg.inv(model.D[:2, :2])
         self.reset()
 

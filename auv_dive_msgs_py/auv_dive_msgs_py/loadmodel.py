@@ -64,7 +64,8 @@ N_STRIPS = 20
 #: Random-walk intensity of the bias (std of its increment per sqrt(s)): about
 #: a 9 N buoyancy error acquired in a few seconds, a wave at 1.25 rad/s mostly not.
 BIAS_RW_Z = 1.0     # N / sqrt(s)
-BIAS_RW_M = 0.1     # N m / sqrt(s)
+BIAS_RW_M = 0.03    # N m / sqrt(s); measured (docs/notes/offsetfree.md): 0.1 slowed the
+                    # nominal dive's settling to 30.6 s (24.3 s without the bias), 0.03: 23.7 s
 
 LOAD_NAMES = ("Z_wave", "M_wave")
 
@@ -251,7 +252,7 @@ class LoadModel:
 
 def make_load_model(Ts: float, *, waves: bool, bias: bool, Hs: float = 0.88, beta_deg: float = 45.0,
                     U: float = 1.51, depth: float = 5.0, hull: RemusCoefficients | None = None,
-                    bias_rw_z: float = BIAS_RW_Z) -> LoadModel:
+                    bias_rw_z: float | None = None, bias_rw_m: float | None = None) -> LoadModel:
     """The load model of a run: oscillators from the design sea state at the
     reference depth (``identify_oscillators``) and/or the bias."""
     ident = identify_oscillators(Hs, beta_deg, U, depth, hull)
@@ -259,7 +260,8 @@ def make_load_model(Ts: float, *, waves: bool, bias: bool, Hs: float = 0.88, bet
         raise BadInput(f"no wave load to model at Hs = {Hs!r} m (the wave load model needs Hs > 0)")
     osc = ident if waves else ()
     unmodelled = (0.0, 0.0) if waves else (ident[0].sigma, ident[1].sigma)
-    return LoadModel(Ts, tuple(osc), bias, (bias_rw_z, bias_rw_z * BIAS_RW_M / BIAS_RW_Z), unmodelled)
+    rw = (BIAS_RW_Z if bias_rw_z is None else bias_rw_z, BIAS_RW_M if bias_rw_m is None else bias_rw_m)
+    return LoadModel(Ts, tuple(osc), bias, rw, unmodelled)
 
 
 class AugmentedModel:

@@ -2,7 +2,8 @@
 (offset-free MPC under plant perturbations): in-process runs, one row per run.
 
     python tools/disturb_study.py issue14 [--seeds 0-4]
-    python tools/disturb_study.py issue17
+    python tools/disturb_study.py issue17 [--offset on]
+    python tools/disturb_study.py surface9
 
 The numbers of docs/notes/disturb.md come from these functions; after a change
 of the plant (e.g. the free-surface physics) re-run them.
@@ -35,6 +36,9 @@ def run_metrics(sc: Scenario) -> dict:
         "solve_us_median": float(np.median(log.solve_time_us)),
         "fallbacks": len(log.fallback),
     }
+    from .metrics import surface_metrics
+    surf = surface_metrics(log)
+    out["min_depth_m"], out["time_broached_s"] = surf["min_depth_m"], surf["time_broached_s"]
     band = np.abs(z - zr) > 0.05
     last = np.nonzero(band)[0]
     out["settling_s"] = None if (len(last) and last[-1] == len(z) - 1) else float(t[last[-1] + 1]) if len(last) else 0.0
@@ -76,6 +80,13 @@ def issue14(seeds=range(5), variants=ISSUE14_VARIANTS, noise: bool = False, dura
     extra = dict(sigma_z=0.01, sigma_theta_deg=0.1) if noise else {}
     return {label: [run_metrics(Scenario(case=2, seed=s, duration=duration, **opts, **extra)) for s in seeds]
             for label, opts in variants}
+
+
+def surface9(seeds=range(5), offset=("off", "on"), duration: float = 60.0):
+    """Case 2 with B - W = +9 N (issue 17: the surface issue's numbers still hold):
+    {offset_free: [metrics per seed]}."""
+    return {of: [run_metrics(Scenario(case=2, seed=s, buoyancy_n=9.0, offset_free=of, duration=duration))
+                 for s in seeds] for of in offset}
 
 
 def mean(rows, key):
