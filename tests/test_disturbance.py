@@ -298,7 +298,7 @@ def test_offset_free_under_plant_perturbation(observer, pert):
 
 #: measured on the free-surface physics (docs/notes/offsetfree.md): (z(60) - 5, max |z - 5|
 #: after 40 s) with the default NROO; issue 17 asks for 0.05 / 0.3 m.
-LOW_FIN_MEASURED = {0.25: "FILL", 0.5: "FILL"}
+LOW_FIN_MEASURED = {0.25: "+0.211 / 0.618 m", 0.5: "+0.238 / 0.266 m"}
 
 
 @pytest.mark.slow
