@@ -12,6 +12,10 @@ def test_gain_seeds_reach_a_fresh_process_cache():
     from auv_dive_sim.campaign import engines
 
     tasks = [{"id": i, "kwargs": {"observer": "foo", "seed": i, "duration": 1.0}} for i in range(3)]
+    saved, computed = dict(gain._SEEDED), dict(gain._COMPUTED)
+    gain._synth_cached.cache_clear()       # gains synthesised by earlier tests in this process
+    gain._SEEDED.clear()
+    gain._COMPUTED.clear()
     seeds = engines.gain_seeds(tasks)
     foo = {a: r for a, r in seeds.items() if a[0] == "foo"}
     assert len(foo) == 1                        # one distinct model and gain: one synthesis
@@ -19,7 +23,6 @@ def test_gain_seeds_reach_a_fresh_process_cache():
     (args, res), = seeds.items()
     # a worker: the cache is seeded, synthesize returns the parent's gain without the LMI
     gain._synth_cached.cache_clear()
-    saved = dict(gain._SEEDED)
     try:
         gain._SEEDED.clear()
         engines._init_worker(seeds)
@@ -29,6 +32,7 @@ def test_gain_seeds_reach_a_fresh_process_cache():
     finally:
         gain._SEEDED.clear()
         gain._SEEDED.update(saved)
+        gain._COMPUTED.update(computed)
         import signal
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
