@@ -13,9 +13,13 @@ def test_gain_seeds_reach_a_fresh_process_cache():
 
     tasks = [{"id": i, "kwargs": {"observer": "foo", "seed": i, "duration": 1.0}} for i in range(3)]
     seeds = engines.gain_seeds(tasks)
-    foo = {a: r for a, r in seeds.items() if a[0] == "foo"}
-    assert len(foo) == 1                        # one distinct model and gain: one synthesis
-    seeds = pickle.loads(pickle.dumps(foo))     # as the spawn initializer receives them
+    from auv_dive_observer import lmi
+
+    model = get_model("remus", 0.01)
+    key = ("foo", *gain._key(model, gain.DEFAULT_CHANNEL), lmi.PAPER_LG, gain.DEFAULT_CONDITION,
+           float(lmi.DEFAULT_DISK_RADIUS))
+    assert key in seeds                         # the scenarios' gain, computed by the parent
+    seeds = pickle.loads(pickle.dumps({key: seeds[key]}))   # as the spawn initializer receives them
     (args, res), = seeds.items()
     # a worker: the cache is seeded, synthesize returns the parent's gain without the LMI
     gain._synth_cached.cache_clear()
@@ -23,7 +27,7 @@ def test_gain_seeds_reach_a_fresh_process_cache():
     try:
         gain._SEEDED.clear()
         engines._init_worker(seeds)
-        got = gain.synthesize("foo", get_model("remus", 0.01))
+        got = gain.synthesize("foo", model)
         assert gain._synth_cached.cache_info().misses == 0
         assert np.array_equal(got.gain, res.gain)
     finally:
