@@ -70,10 +70,11 @@ class RecorderNode(Node):
     def __init__(self, argv=None):
         super().__init__('recorder', automatically_declare_parameters_from_overrides=False)
         self.sc, self.mode, p = nc.setup_params(self, NODE_PARAMS)
-        # The source timestamps (MessageInfo) matter in real time (deadline misses are read
-        # from them); a lockstep run is paced by the loop, and without MessageInfo the
-        # recorder can use the EventsExecutor (its callbacks take the message only, issue 16).
-        self.message_info = self.mode != 'lockstep' or nc.executor_kind() == 'single'
+        # The recorder always spins the SingleThreadedExecutor (callbacks with MessageInfo):
+        # on the EventsExecutor a lockstep fault run under load lost 8 consecutive samples of
+        # every topic (t = 15.63-15.70 s, reliable QoS, history 5000), and the recorder,
+        # unlike the observer and MPC, has no retransmission to recover them.
+        self.message_info = True
         bag = '' if p['bag'] is None else str(p['bag'])
         if bag.strip().lower() in ('', 'none'):
             raise nc.BadInput('bag: give the bag directory (-p bag:=DIR)')
