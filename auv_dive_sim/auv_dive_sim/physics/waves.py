@@ -80,15 +80,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_dive_msgs_py.errors import BadInput, as_integer, as_number
+from auv_dive_msgs_py.loadmodel import G_ACC as G, PM_ALPHA, PM_BETA, pm_spectrum  # noqa: F401 - gravity and eq. (6), defined once
 from auv_dive_msgs_py.model import RemusCoefficients
 
 from .surface import HullStrips, submerged_fraction
-
-#: Gravity (m/s^2) used by the spectrum and the dispersion relation.
-G = 9.81
-#: Pierson-Moskowitz constants of eq. (6).
-PM_ALPHA = 8.1e-3
-PM_BETA = 3.11
 
 __all__ = ["SeaState", "WaveField", "pm_spectrum", "no_waves", "G", "STRETCHINGS"]
 
@@ -102,16 +97,6 @@ def _finite(name: str, value, *, lo: float | None = None, lo_open: bool = False)
 
 def _integer(name: str, value, lo: int) -> int:
     return as_integer(name, value, lo=lo, integral_float=False)
-
-
-def pm_spectrum(w, Hs: float) -> np.ndarray:
-    """Pierson-Moskowitz spectrum S(w) of eq. (6), m^2 s / rad (w in rad/s)."""
-    w = np.asarray(w, float)
-    if Hs <= 0:
-        return np.zeros_like(w)
-    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-        s = PM_ALPHA * G**2 / w**5 * np.exp(-PM_BETA / (Hs**2 * w**4))
-    return np.where(w > 0, s, 0.0)
 
 
 @dataclass(frozen=True)
