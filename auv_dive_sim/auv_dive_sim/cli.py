@@ -218,8 +218,12 @@ def cmd_launch(args) -> int:
     out = check_out_dir(_check_out(args.out))
     _RUN_OUT[:] = [out]
     _claim_domain(args)
-    metrics = run_graph_session(sc, out, mode=args.mode, figures=not args.no_figures, timeout_s=args.timeout,
-                          faults=faults, cmd_timeout_s=cmd_timeout)
+    from .progress import sim_progress
+
+    with sim_progress(sc, "launch", enabled=not args.quiet) as bar:
+        metrics = run_graph_session(sc, out, mode=args.mode, figures=not args.no_figures, timeout_s=args.timeout,
+                                    faults=faults, cmd_timeout_s=cmd_timeout, progress=bar.update)
+        bar.close(sc.steps)
     if not args.quiet:
         print(f"wrote {out} ({args.mode} graph run): {_summary(metrics)}")
     return 0

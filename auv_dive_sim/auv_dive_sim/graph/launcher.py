@@ -77,8 +77,10 @@ CMD_TIMEOUT_S = 2.0
 def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Optional[float] = None,
               extra_env: Optional[Dict[str, str]] = None, grace_s: float = 5.0,
               faults=None, cmd_timeout_s: float = CMD_TIMEOUT_S,
-              observer_diag_period_s: Optional[float] = None) -> dict:
+              observer_diag_period_s: Optional[float] = None, progress=None) -> dict:
     """Run the four-node graph for ``sc``; leave ``out_dir/bag`` (complete) and return a summary.
+
+    ``progress(k)`` is called with the sim's step count while it runs.
 
     Summary keys: mode, steps, bag, params_file, logs {role: path},
     returncodes {role: rc}, wall_s, topics {topic: count} (from the bag),
@@ -116,7 +118,7 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
     with P.sigterm_as_interrupt():
         try:
             run.start_all()
-            run.wait(deadline)
+            run.wait(deadline, progress)
         finally:
             P.stop(run.procs, ['sim', 'observer', 'mpc', 'recorder'], grace_s)
     wall = time.monotonic() - run.t0
@@ -193,14 +195,19 @@ class _GraphRun:
         for role in self.cmds:
             self.start(role)
 
-    def wait(self, deadline: float) -> None:
-        """Until the recorder has closed the bag (or the sim is long done); raises on a failure or timeout."""
+    def wait(self, deadline: float, progress=None) -> None:
+        """Until the recorder has closed the bag (or the sim is long done); raises on a failure or timeout.
+
+        ``progress(k)``: called with the sim's step count as its log reports it."""
         t_sim_done = None
         while True:
             time.sleep(0.05)
             self.sample_usage()
-            if self.sched.kills:
-                self._kill_announced()
+            self.sim_log_pos, specs, k = _new_inject_lines(self.logs['sim'], self.sim_log_pos)
+            if specs and self.sched.kills:
+                self._kill_announced(specs)
+            if k is not None and progress is not None:
+                progress(k)
             self._restart_due()
             rcs = {r: p.poll() for r, p in self.procs.items()}
             self._check_exits(rcs)
@@ -224,10 +231,9 @@ class _GraphRun:
                 raise P.TimedOut(f'graph run timed out after {time.monotonic() - self.t0:.0f} s '
                                  f'(--timeout; logs in {self.log_dir})')
 
-    def _kill_announced(self):
+    def _kill_announced(self, specs):
         from ..faults import KILL_ROLE
 
-        self.sim_log_pos, specs = _new_inject_lines(self.logs['sim'], self.sim_log_pos)
         for spec in specs:
             f = next((f for f in self.sched.kills if f.spec() == spec), None)
             role = KILL_ROLE.get(f.kind) if f else None
@@ -259,19 +265,25 @@ class _GraphRun:
 
 
 def _new_inject_lines(path: str, pos: int):
-    """(new position, [fault spec]) of the sim's ``sim_node: inject SPEC at ...`` lines after pos."""
+    """(new position, [fault spec], last step k or None) of the sim's ``sim_node: inject SPEC
+    at ...`` and ``sim_node: progress K/N`` lines after pos."""
     try:
         with open(path, 'rb') as f:
             f.seek(pos)
             data = f.read()
     except OSError:
-        return pos, []
+        return pos, [], None
     end = data.rfind(b'\n') + 1      # only whole lines
-    specs = []
+    specs, k = [], None
     for line in data[:end].decode('utf-8', 'replace').splitlines():
         if line.startswith('sim_node: inject '):
             specs.append(line.split()[2])
-    return pos + end, specs
+        elif line.startswith('sim_node: progress '):
+            try:
+                k = int(line.split()[2].split('/')[0])
+            except (IndexError, ValueError):
+                pass
+    return pos + end, specs, k
 
 
 def _bag_facts(bag: str) -> dict:

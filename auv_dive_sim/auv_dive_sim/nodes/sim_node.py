@@ -248,11 +248,20 @@ class SimNode(Node):
             pub.wait_for_all_acked(Duration(seconds=max(0.0, t_end - time.monotonic())))
         return 0
 
+    def _report_progress(self) -> None:
+        """A ``sim_node: progress K/N`` line about once a second of wall time (the launcher's
+        progress display reads it from this node's log)."""
+        now = time.monotonic()
+        if now >= getattr(self, '_t_progress', 0.0):
+            self._t_progress = now + 1.0
+            print(f'sim_node: progress {self.session.k}/{self.session.K}', flush=True)
+
     def _lockstep(self, stop) -> dict:
         s = self.session
         while not s.done and not stop:
             if self._foreign_due():
                 break
+            self._report_progress()
             self._announce_kills(pause=True)
             y_msg = self._publish_sample()
             s.start_wait(time.monotonic())
@@ -286,6 +295,7 @@ class SimNode(Node):
             if self._foreign_due():
                 break
             late.append(time.monotonic() - due)
+            self._report_progress()
             self._publish_wave(*s.step_latest())   # zero-order hold of the latest command
             if not s.done:
                 self._announce_kills(pause=False)
