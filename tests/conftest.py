@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import os
 import random
+import signal
 import subprocess
 import sys
 
@@ -84,3 +85,10 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def ros_env():
     return isolated_env()
+
+
+def sigint_default() -> None:
+    """preexec_fn for a child a test interrupts with SIGINT: a test run started in the
+    background (non-interactive shells ignore SIGINT there, and children inherit that)
+    must still see the child react to Ctrl-C as it does at a terminal."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

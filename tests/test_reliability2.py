@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import REPO, VENV_BIN, assert_bad_input, isolated_env, run_cli
+from conftest import REPO, VENV_BIN, assert_bad_input, isolated_env, run_cli, sigint_default
 
 GOLDEN = os.path.join(REPO, "tests", "data", "golden", "case1_default")
 
@@ -93,7 +93,8 @@ def _wait(cond, timeout):
 
 def _cli_popen(*args, env=None):
     return subprocess.Popen([os.path.join(VENV_BIN, "auv-dive"), *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env or isolated_env(), cwd=REPO)
+                            stderr=subprocess.PIPE, text=True, env=env or isolated_env(), cwd=REPO,
+                            preexec_fn=sigint_default)
 
 
 # --- 1. concurrent runs -------------------------------------------------------------------

@@ -13,7 +13,7 @@ import types
 import numpy as np
 import pytest
 
-from conftest import REPO, VENV_BIN, assert_bad_input, isolated_env, run_cli
+from conftest import REPO, VENV_BIN, assert_bad_input, isolated_env, run_cli, sigint_default
 
 # Timing columns: wall-clock measurements, the only figures two runs of one scenario may differ in.
 TIMING = ("wall_s", "cpu_s", "solve_time_us.")
@@ -169,7 +169,7 @@ def test_ctrl_c_keeps_finished_rows_and_resumes(tmp_path, workers):
     args = ["sweep", "--out", str(out), "--seeds", "0-7", "--set", "duration=1", "--set", "case=1",
             "--workers", workers, "--no-figures"]
     proc = subprocess.Popen([os.path.join(VENV_BIN, "auv-dive"), *args], cwd=REPO, env=isolated_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
     t_end = time.monotonic() + 120
     while time.monotonic() < t_end and proc.poll() is None:
         if os.path.isdir(out / "rows") and len([n for n in os.listdir(out / "rows") if n.endswith(".json")]) >= 2:
