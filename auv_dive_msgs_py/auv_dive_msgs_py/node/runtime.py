@@ -89,8 +89,13 @@ EXECUTORS = ('events', 'single')
 
 
 def executor_kind() -> str:
-    """The executor the environment asks for (``AUV_DIVE_EXECUTOR``); BadInput for an unknown name."""
-    kind = os.environ.get(EXECUTOR_ENV, '').strip().lower() or 'events'
+    """The executor the environment asks for (``AUV_DIVE_EXECUTOR``); BadInput for an unknown name.
+
+    Default ``single`` (the SingleThreadedExecutor): on the EventsExecutor a plain
+    subscriber of a real-time run saw 11 of 403 estimates missing on an idle machine
+    and a lockstep recorder lost 8 samples of every topic under load; ``events`` is
+    opt-in until that is understood."""
+    kind = os.environ.get(EXECUTOR_ENV, '').strip().lower() or 'single'
     if kind not in EXECUTORS:
         raise BadInput(f"{EXECUTOR_ENV}={kind!r}: choose from {', '.join(EXECUTORS)}")
     return kind
