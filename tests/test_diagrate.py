@@ -42,9 +42,9 @@ def test_executor_kind(monkeypatch):
     from auv_dive_msgs_py.node import EXECUTOR_ENV, executor_kind
 
     monkeypatch.delenv(EXECUTOR_ENV, raising=False)
-    assert executor_kind() == 'single'
-    monkeypatch.setenv(EXECUTOR_ENV, 'Events')
-    assert executor_kind() == 'events'
+    assert executor_kind('lockstep') == 'events' and executor_kind('realtime') == 'single'
+    monkeypatch.setenv(EXECUTOR_ENV, 'Single')
+    assert executor_kind('lockstep') == 'single'
     monkeypatch.setenv(EXECUTOR_ENV, 'multi')
     with pytest.raises(BadInput, match='AUV_DIVE_EXECUTOR'):
         executor_kind()

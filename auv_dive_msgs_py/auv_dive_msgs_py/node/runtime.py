@@ -88,14 +88,19 @@ EXECUTOR_ENV = 'AUV_DIVE_EXECUTOR'
 EXECUTORS = ('events', 'single')
 
 
-def executor_kind() -> str:
-    """The executor the environment asks for (``AUV_DIVE_EXECUTOR``); BadInput for an unknown name.
+def executor_kind(mode: str = 'lockstep') -> str:
+    """The executor for a node in ``mode``: ``AUV_DIVE_EXECUTOR`` (events|single) if set
+    (BadInput for an unknown name), else the EventsExecutor in lockstep and the
+    SingleThreadedExecutor in real time.
 
-    Default ``single`` (the SingleThreadedExecutor): on the EventsExecutor a plain
-    subscriber of a real-time run saw 11 of 403 estimates missing on an idle machine
-    and a lockstep recorder lost 8 samples of every topic under load; ``events`` is
-    opt-in until that is understood."""
-    kind = os.environ.get(EXECUTOR_ENV, '').strip().lower() or 'single'
+    Why the split: on the EventsExecutor a plain subscriber of a real-time run saw 11
+    of 403 estimates missing on an idle machine (messages the node never handled); in
+    lockstep such a loss is asked for again (the sim retransmits y(k)), in real time
+    it is not.  The recorder, which cannot ask again, always takes the
+    SingleThreadedExecutor (``message_info=True``)."""
+    kind = os.environ.get(EXECUTOR_ENV, '').strip().lower()
+    if not kind:
+        return 'events' if mode == 'lockstep' else 'single'
     if kind not in EXECUTORS:
         raise BadInput(f"{EXECUTOR_ENV}={kind!r}: choose from {', '.join(EXECUTORS)}")
     return kind
@@ -117,7 +122,7 @@ def make_executor(node, prog: str = '', message_info: bool = False):
     the first such callback (probed: two-argument callbacks, raw or not).
     """
     from rclpy.executors import SingleThreadedExecutor
-    if executor_kind() == 'events' and not message_info:
+    if executor_kind(getattr(node, 'mode', 'lockstep')) == 'events' and not message_info:
         try:
             from rclpy.experimental import EventsExecutor
             ex = EventsExecutor()
