@@ -80,13 +80,14 @@ def _key(model, channel):
 
 @lru_cache(maxsize=32)
 def _synth_cached(kind, A_b, C_b, D_b, D_shape, A_shape, C_shape, Lg, condition, disk_radius):
+    from . import stored_gains
+
     A = np.frombuffer(A_b).reshape(A_shape)
     C = np.frombuffer(C_b).reshape(C_shape)
     D = np.frombuffer(D_b).reshape(D_shape)
-    if kind == "nroo":
-        part = partition(A, np.zeros(A.shape[0]), C, D)
-        return _lmi.synthesize_nroo(part, Lg, condition=condition, disk_radius=disk_radius)
-    return _lmi.synthesize_foo(A, C, D, Lg, condition=condition, disk_radius=disk_radius)
+    # the presets' gains are stored: the same numbers on every machine (see stored_gains)
+    got = stored_gains.lookup(kind, A, C, D, Lg, condition, disk_radius)
+    return got if got is not None else stored_gains.solve(kind, A, C, D, Lg, condition, disk_radius)
 
 
 #: Synthesised gains by _synth_cached arguments: what this process computed (exported
