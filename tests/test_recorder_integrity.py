@@ -43,7 +43,7 @@ def cut_bags(tmp_path_factory):
             start(name, "auv_dive_sim", "recorder", "-p", f"bag:={d / name}", "-p", "use_sim_time:=true")
         start("observer", "auv_dive_observer", "observer_node", "-p", "use_sim_time:=true")
         start("mpc", "auv_dive_mpc", "mpc_node", "-p", "use_sim_time:=true")
-        start("sim", "auv_dive_sim", "sim_node", "-p", "wait_for:=observer,mpc,recorder")
+        start("sim", "auv_dive_sim", "sim_node", "-p", "wait_for:=observer,mpc,recorder", "-p", "recorders:=3")
         mcap = d / "kill" / "kill_0.mcap"
         t_end = time.monotonic() + 90
         # a few chunks on disk (128 KiB uncompressed each; ~2 s of sim time)

@@ -73,6 +73,7 @@ class MpcNode(nc.AnsweringNode, Node):
                                      C.qos_profile(C.DISTURBANCE_STATE))
         self.create_subscription(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, self._on_sim_diag,
                                  C.qos_profile(C.SIM_DIAGNOSTICS))
+        self._start_readiness_reports([self.pub, self.diag], 'auv_dive_mpc')
 
     # --- inputs: convert, hand to the session, publish what it returns -----------
     def _on_sim_diag(self, msg):
@@ -102,6 +103,7 @@ class MpcNode(nc.AnsweringNode, Node):
             self.get_logger().warn(warning)
 
     def _on_xhat(self, msg):
+        self._input_seen()
         if self._drain_queue is not None:
             self._drain_queue.append(msg)
             return

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from typing import Dict, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
 from .errors import BadInput
 
@@ -69,8 +69,14 @@ class QosSpec:
     depth: int = 10
 
 
-#: Lockstep topics: reliable, keep_last 10 (SPEC s4: depth >= 10), volatile.
-LOCKSTEP_QOS = QosSpec(RELIABLE, VOLATILE, KEEP_LAST, 10)
+#: The 100 Hz topics (lockstep and real time): reliable, volatile, keep_last 1000
+#: (SPEC s4: depth >= 10).  A reliable writer resends a lost sample only while it is
+#: in its history, and Fast DDS asks its readers what they miss every 3 s (its default
+#: heartbeat period): with depth 10 (0.1 s) a datagram lost under load was gone for
+#: good, with 1000 (10 s) it is repaired.  The same depth on a reader lets a node
+#: stalled for up to 10 s catch up instead of overwriting its queue.
+STREAM_DEPTH = 1000
+LOCKSTEP_QOS = QosSpec(RELIABLE, VOLATILE, KEEP_LAST, STREAM_DEPTH)
 #: The setpoint is latched: a subscriber that starts late still gets the last one.
 LATCHED_QOS = QosSpec(RELIABLE, TRANSIENT_LOCAL, KEEP_LAST, 1)
 
@@ -181,6 +187,21 @@ def type_class(type_str: str):
 # --- graph mode, bag records, diagnostic keys ----------------------------------
 #: How the graph advances: the sim waits for each answer (lockstep) or runs on the wall clock.
 MODES = ('lockstep', 'realtime')
+
+#: Readiness statuses (observer and MPC, before their first input): the values
+#: 'matched:<topic>' = how many subscriptions each of the node's writers has
+#: matched.  The sim starts a run only when every writer of a node it waits for
+#: has matched at least as many readers as the sim sees in the graph: a
+#: subscriber the sim can see but the observer's writer has not matched yet
+#: (discovery is pairwise) would lose the first estimates.
+MATCHED_PREFIX = 'matched:'
+WAITING_MESSAGE = 'waiting for input'
+
+
+def matched_counts(values: Mapping[str, Any]) -> Optional[Dict[str, int]]:
+    """{topic: matched readers} of a readiness status's values, None for any other status."""
+    out = {k[len(MATCHED_PREFIX):]: int(v) for k, v in values.items() if str(k).startswith(MATCHED_PREFIX)}
+    return out or None
 #: Name of the MCAP metadata record that holds the run's Scenario (JSON).
 SCENARIO_RECORD = 'auv_dive_scenario'
 #: Per-step controller figures on /auv/mpc/diagnostics (the same keys in process and in the node).

@@ -351,3 +351,20 @@ def diagnostics_to_dict(msg, index: int = 0) -> Dict[str, Any]:
         'hardware_id': st.hardware_id,
         'values': {kv.key: _parse_value(kv.value) for kv in st.values},
     }
+
+
+def readiness_msg(name: str, pubs) -> DiagnosticArray:
+    """A readiness status (stamp 0, contract.WAITING_MESSAGE): 'matched:<topic>' = the
+    matched subscriptions of each rclpy publisher in ``pubs``."""
+    from .contract import MATCHED_PREFIX, WAITING_MESSAGE
+    return diagnostics_msg(0, name, message=WAITING_MESSAGE,
+                           values={MATCHED_PREFIX + p.topic_name: p.get_subscription_count() for p in pubs})
+
+
+def readiness_counts(msg) -> Optional[Dict[str, int]]:
+    """{topic: matched readers} of a readiness status, None for any other DiagnosticArray
+    (readers of per-step statuses skip readiness ones: they are not a step's figures)."""
+    from .contract import matched_counts
+    if len(msg.status) != 1:
+        return None
+    return matched_counts({kv.key: kv.value for kv in msg.status[0].values})

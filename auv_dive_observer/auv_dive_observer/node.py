@@ -93,6 +93,9 @@ class ObserverNode(nc.AnsweringNode, Node):
         self.create_subscription(cv.JointState, C.ELEVATOR_CMD, self._on_u,
                                  C.qos_profile(C.ELEVATOR_CMD))
         self.create_timer(0.05, self._on_tick)  # wall timer: only for the u_wait_s timeout
+        self._start_readiness_reports(
+            [self.pub, self.diag] + ([self.pub_d, self.pub_w] if self.load_model is not None else []),
+            'auv_dive_observer')
 
     # --- inputs: convert, hand to the session, publish what it returns -----------
     def _on_u(self, msg):
@@ -112,6 +115,7 @@ class ObserverNode(nc.AnsweringNode, Node):
         self._publish(self.session.on_sim_status(cv.header_ns(msg), d['values']))
 
     def _on_y(self, msg):
+        self._input_seen()
         if self._drain_queue is not None:
             self._drain_queue.append(msg)
             return
@@ -125,6 +129,7 @@ class ObserverNode(nc.AnsweringNode, Node):
         self._publish(self.session.on_measurement(cv.header_ns(msg), y, time.monotonic()))
 
     def _on_truth(self, msg):
+        self._input_seen()
         try:
             t_ns, x = cv.odometry_to_x(msg)
         except nc.BadInput as e:

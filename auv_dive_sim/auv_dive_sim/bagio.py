@@ -230,6 +230,8 @@ def _decode(topic: str, msg):
     if topic == C.SEA_SURFACE:
         return cv.sea_surface_to_z(msg)
     if topic == C.MPC_DIAGNOSTICS:
+        if cv.readiness_counts(msg) is not None:
+            return None   # a readiness status before the run, not a step's solver figures
         return cv.header_ns(msg), cv.diagnostics_to_dict(msg)
     return None
 

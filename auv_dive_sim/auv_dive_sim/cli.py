@@ -19,6 +19,7 @@ from auv_dive_msgs_py.scenario import (CASES, CONTROLLERS, DISTURBANCES, GAINS, 
                                        Scenario)
 
 from .rundir import check_new_out as _check_out
+from .session import IncompleteRecording
 
 
 class _Parser(argparse.ArgumentParser):
@@ -453,6 +454,9 @@ def main(argv=None) -> int:
     except BadInput as e:
         print(f"auv-dive: error: {e}", file=sys.stderr)
         return 2
+    except IncompleteRecording as e:   # kept, with its metrics: said, exit 1
+        print(f"auv-dive: error: {e}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # `auv-dive ... | head`: the reader left, nothing to report
         return 0
     except KeyboardInterrupt:

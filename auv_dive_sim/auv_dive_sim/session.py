@@ -59,9 +59,18 @@ def run_graph_session(sc: Scenario, out: str, mode: str = "lockstep", figures: b
     if summary.get("faults"):
         metrics["faults"] = {"injected": summary["faults"], "kills": summary.get("kills"),
                              "sim_timeouts": summary.get("sim", {}).get("timeouts")}
+    problem = summary.get("recording_problem")
+    metrics["recording"] = {"complete": problem is None, "problem": problem}
     write_json_atomic(os.path.join(out, "metrics.json"), metrics)
     if figures:
         from .figures import plot_run
 
         plot_run(log, out)
+    if problem:
+        raise IncompleteRecording(f"{problem} (the bag, metrics.json and figures of what was recorded "
+                                  f"are in {out})")
     return metrics
+
+
+class IncompleteRecording(Exception):
+    """A graph run whose recorder closed a bag that is not whole (kept, with its metrics)."""

@@ -170,6 +170,31 @@ class AnsweringNode:
     """
 
     _drain_queue = None
+    _report_timer = None
+    #: Wall seconds between two readiness statuses (until the node's first input).
+    REPORT_PERIOD_S = 0.25
+
+    def _start_readiness_reports(self, pubs, name: str):
+        """Until the first input, publish on ``self.diag`` every REPORT_PERIOD_S wall
+        seconds how many subscriptions each writer in ``pubs`` has matched
+        (``convert.readiness_msg``): the sim starts the run only when they cover
+        every reader it sees (a periodic status, not one on change: the sim's own
+        diagnostics reader may match after a change).  A steady-clock timer: under
+        use_sim_time there is no /clock before the run."""
+        from rclpy.clock import Clock, ClockType
+        self._report_pubs, self._report_name = list(pubs), name
+        self._report_timer = self.create_timer(self.REPORT_PERIOD_S, self._report_matched,
+                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _report_matched(self):
+        from .. import convert as cv
+        self.diag.publish(cv.readiness_msg(self._report_name, self._report_pubs))
+
+    def _input_seen(self):
+        """The first input arrived: the run is on, no more readiness statuses."""
+        if self._report_timer is not None:
+            self.destroy_timer(self._report_timer)
+            self._report_timer = None
 
     def _setup(self, node_params: Dict[str, Any]) -> Dict[str, Any]:
         """The parameters of an answering node (``setup_params`` + ``expect_subscribers``)."""

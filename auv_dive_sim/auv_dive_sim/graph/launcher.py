@@ -127,8 +127,9 @@ def run_graph(sc: Scenario, out_dir: str, mode: str = 'lockstep', timeout_s: Opt
         raise RuntimeError(f'the recorder left no complete bag (log {logs["recorder"]})')
     final_bag = stage.commit()
     with open(logs['recorder'], 'a', encoding='utf-8') as log:   # it named the staging path
-        log.write(f'launcher: the complete bag was moved to {final_bag}\n')
-    return {'mode': mode, 'steps': sc.steps, 'bag': final_bag, 'params_file': params, 'logs': logs,
+        log.write(f'launcher: the closed bag was moved to {final_bag}\n')
+    problem = recorder_problem(logs['recorder']) if rcs.get('recorder') == RECORDER_INCOMPLETE else None
+    return {'recording_problem': problem,'mode': mode, 'steps': sc.steps, 'bag': final_bag, 'params_file': params, 'logs': logs,
             'returncodes': rcs, 'wall_s': wall, 'faults': str(sched), 'kills': run.injected,
             'usage': run.usage(),
             **_bag_facts(final_bag)}
@@ -213,8 +214,9 @@ class _GraphRun:
             self._check_exits(rcs)
             if rcs['sim'] == 0 and t_sim_done is None:
                 t_sim_done = time.monotonic()
-            if rcs['recorder'] == 0:
-                # The sim may still be waiting for its last acknowledgements.
+            if rcs['recorder'] in (0, RECORDER_INCOMPLETE):
+                # The sim may still be waiting for its last acknowledgements.  Exit 1: the
+                # bag is closed but not whole (run_graph keeps it and says what it lacks).
                 try:
                     rc_sim = self.procs['sim'].wait(timeout=15.0)
                 except subprocess.TimeoutExpired:
@@ -259,9 +261,26 @@ class _GraphRun:
 
     def _check_exits(self, rcs):
         for role, rc in rcs.items():
-            if rc is None or rc == 0 and role in ('sim', 'recorder') or role in self.dead:
+            if (rc is None or rc == 0 and role in ('sim', 'recorder') or role in self.dead
+                    or role == 'recorder' and rc == RECORDER_INCOMPLETE):
                 continue
             P.check_exit(NODES[role][1], rc, self.logs[role])
+
+
+#: The recorder's exit status for a closed bag that is not whole (see nodes/recorder.py).
+RECORDER_INCOMPLETE = 1
+
+
+def recorder_problem(log_path: str) -> str:
+    """The recorder's line saying why its bag is not whole (its last 'recorder: ' line that is
+    not the message count)."""
+    try:
+        with open(log_path, encoding='utf-8', errors='replace') as f:
+            lines = [ln.strip() for ln in f if ln.startswith('recorder: ')]
+    except OSError:
+        lines = []
+    lines = [ln for ln in lines if ' messages in ' not in ln]
+    return lines[-1] if lines else f'recorder: exit {RECORDER_INCOMPLETE} (log {log_path})'
 
 
 def _new_inject_lines(path: str, pos: int):

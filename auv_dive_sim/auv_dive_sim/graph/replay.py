@@ -242,12 +242,20 @@ class _Player:
         self.sim_ns = 0
 
     def _cb(self, topic):
+        from auv_dive_msgs_py import convert as cv
+        diag = topic in (C.OBSERVER_DIAGNOSTICS, C.MPC_DIAGNOSTICS)
+
         def on_msg(data, info):
-            k = C.sample_index(_stamp_ns(topic, self._deser(data, self.classes[topic])), self.plan.scenario.Ts_ns)
+            msg = self._deser(data, self.classes[topic])
+            src = info.get('source_timestamp') if isinstance(info, dict) else None
+            if diag and cv.readiness_counts(msg) is not None:
+                # a fresh node's readiness status: recorded, but it answers no sample
+                self.writer.write(topic, data, self.sim_ns, src if src else self.sim_ns)
+                return
+            k = C.sample_index(_stamp_ns(topic, msg), self.plan.scenario.Ts_ns)
             if k in self.got[topic]:
                 return  # an answer to a retransmission: the same bytes again
             self.got[topic][k] = data
-            src = info.get('source_timestamp') if isinstance(info, dict) else None
             self.writer.write(topic, data, self.sim_ns, src if src else self.sim_ns)
         return on_msg
 

@@ -23,7 +23,10 @@ Stopping, whichever comes first:
 Exit status: 0 for a whole recording; 1 when it missed the start of the run
 (the first ground truth is stamped after t = 0: started after the sim, which
 was not told to wait for it, ``-p wait_for:=observer,mpc,recorder``), said in
-one line with the first sample's time; 2 when a foreign participant (a second
+one line with the first sample's time, or when after the sim's 'complete'
+status some topic holds fewer messages than the sim counted (one line
+``recorder: run complete but messages missing: TOPIC have/want, ...``; the
+bag is closed and kept); 2 when a foreign participant (a second
 sim or a bag player: more than one publisher on a topic only the sim
 publishes, polled every 0.5 s) was in the ROS domain during the recording:
 the bag mixes two runs (issue 12 items 1, 4).
@@ -84,6 +87,7 @@ class RecorderNode(Node):
             min_free = max(8.0, 0.5 * self.sc.duration / 60.0)
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
         self.write_error = None
+        self.incomplete = None   # the line naming what the sim sent and this bag lacks
         from auv_dive_msgs_py.bag import BagWriter
         # Messages are canonicalised here (before the retransmission check), so the
         # writer need not do it again.  BadInput for an unwritable / occupied location.
@@ -176,9 +180,8 @@ class RecorderNode(Node):
                 if not short:
                     break
                 if time.monotonic() - self.complete_at > self.grace_s:
-                    print('recorder: run complete but messages missing: ' + ', '.join(
-                        f'{t} {have}/{want}' for t, (have, want) in short.items()),
-                        file=sys.stderr, flush=True)
+                    self.incomplete = 'recorder: run complete but messages missing: ' + ', '.join(
+                        f'{t} {have}/{want}' for t, (have, want) in short.items())
                     break
         self.close()
         if self.write_error is not None:
@@ -189,6 +192,9 @@ class RecorderNode(Node):
         if self.foreign:
             print(f'recorder: {self.foreign}', file=sys.stderr, flush=True)
             return 2
+        if self.incomplete:
+            print(self.incomplete, file=sys.stderr, flush=True)
+            return 1
         if self.first_sample_ns is not None and self.first_sample_ns > 0:
             print(f'recorder: missed the start of the run: the first sample in the bag is t = '
                   f'{self.first_sample_ns / 1e9:.3f} s, not 0 (start the recorder before the sim, or give the '

@@ -18,8 +18,16 @@ Lockstep (``mode:=lockstep``, the default), sample t_k = k Ts_ns:
    /auv/elevator_cmd subscription has a matched publisher and
    /auv/state_estimate a subscriber; recorder -> every sim topic has a matched
    subscriber and /auv/state_estimate, /auv/elevator_cmd, the diagnostics
-   topics a subscriber each more than the loop needs.  Then ``settle_s``
-   more, for the other nodes' endpoints to match each other.
+   topics a subscriber each more than the loop needs (``recorders``, default
+   1, recorders each).  Then the readiness statuses: the observer and MPC
+   nodes report, until their first input, how many readers each of their
+   writers has matched; every count must reach the subscriptions the sim
+   sees on that topic (discovery is pairwise: a recorder the sim has matched
+   may not be matched by the observer yet, and would miss the first
+   estimates; measured: the first 2.4 s of estimates).  A waited-for node
+   that sends no such status within ``report_wait_s`` (3 s; e.g. a user's own
+   controller) is started on the graph checks alone, said on stderr.  Then
+   ``settle_s`` more.
 2. for k = 0..K-1: publish /clock(t_k), y(k) and x(k); spin until the command
    stamped t_k arrives; step the plant with it; publish /auv/wave_wrench(t_k).
    No command within ``retry_s``: y(k) is sent again (the observer and MPC
@@ -79,6 +87,8 @@ NODE_PARAMS = {
     'cmd_timeout_s': 0.5,
     'retry_s': 0.1,
     'wait_for': 'observer,mpc',
+    'recorders': 1,
+    'report_wait_s': 3.0,
     'faults': 'none',
     'kill_pause_s': 0.3,
 }
@@ -96,6 +106,9 @@ class SimNode(Node):
         cmd_timeout_s = nc.as_float('cmd_timeout_s', p['cmd_timeout_s'], positive=True)
         retry_s = nc.as_float('retry_s', p['retry_s'], positive=True)
         self.roles = S.parse_roles(p['wait_for'])   # none: start at once (a sim on its own)
+        # how many recorders 'recorder' in wait_for means (several may record one run)
+        self.n_rec = nc.as_integer('recorders', p['recorders'], lo=1) if 'recorder' in self.roles else 0
+        self.report_wait_s = max(0.0, nc.as_float('report_wait_s', p['report_wait_s']))
         self.kill_pause_s = max(0.0, nc.as_float('kill_pause_s', p['kill_pause_s']))
         faults = S.parse_fault_param(p['faults'], self.sc.duration)
         from ..runner import build_plant
@@ -113,6 +126,11 @@ class SimNode(Node):
         }
         self.cmd_sub = self.create_subscription(cv.JointState, C.ELEVATOR_CMD, self._on_cmd,
                                                 q(C.ELEVATOR_CMD))
+        # the readiness statuses of the observer and MPC (ready condition, see missing())
+        self.reports = {}
+        for role, topic in (('observer', C.OBSERVER_DIAGNOSTICS), ('mpc', C.MPC_DIAGNOSTICS)):
+            if role in self.roles:
+                self.create_subscription(cv.DiagnosticArray, topic, self._on_report(role), q(topic))
         self.ex = nc.make_executor(self, 'sim_node')
         self.foreign_found = None   # a line naming a foreign participant, once one is seen
 
@@ -126,6 +144,13 @@ class SimNode(Node):
             return
         self.session.on_command(t_ns, u)
 
+    def _on_report(self, role):
+        def on_msg(msg):
+            counts = cv.readiness_counts(msg)
+            if counts is not None:
+                self.reports[role] = counts
+        return on_msg
+
     def _diag(self, t_ns, level, message, values=None):
         self.pubs[C.SIM_DIAGNOSTICS].publish(
             cv.diagnostics_msg(t_ns, 'auv_dive_sim', level=level, message=message, values=values))
@@ -135,7 +160,7 @@ class SimNode(Node):
 
     def missing(self) -> list:
         """What the ready condition still waits for (empty = ready)."""
-        rec = 'recorder' in self.roles
+        rec = self.n_rec
         truth = self.sc.observer == 'truth'
         need = []
 
@@ -158,24 +183,38 @@ class SimNode(Node):
             graph(C.ELEVATOR_CMD, n_mpc, 1 + n_obs + rec, 'mpc/observer/recorder')
         if rec:
             for t in S.SIM_TOPICS + (C.SIM_DIAGNOSTICS, C.REFERENCE):
-                sub(t, 1 + (t == C.MEASUREMENT and n_obs and not truth)
+                sub(t, rec + (t == C.MEASUREMENT and n_obs and not truth)
                     + (t == C.GROUND_TRUTH and n_obs and truth), 'recorder')
-            for t in (C.MPC_DIAGNOSTICS, C.OBSERVER_DIAGNOSTICS):
-                graph(t, 0, 1, 'recorder')
+            for t, own in ((C.MPC_DIAGNOSTICS, n_mpc), (C.OBSERVER_DIAGNOSTICS, n_obs)):
+                graph(t, 0, rec + own, 'recorder')   # own: this sim reads the readiness statuses
         return need
 
     def wait_ready(self, stop) -> bool:
         if not self.roles:
             return True
         t_end = time.monotonic() + self.ready_timeout_s
+        t_graph = None        # when the graph checks (missing()) first passed
+        silent = set()        # waited-for nodes that send no readiness status
         while not stop:
             need = self.missing()
+            now = time.monotonic()
+            if need:
+                t_graph = None
+            else:
+                t_graph = now if t_graph is None else t_graph
+                for role in S.silent_roles(self.roles, self.reports, now - t_graph, self.report_wait_s) - silent:
+                    silent.add(role)
+                    print(f'sim_node: the {role} node sends no readiness status (not an auv_dive node?): '
+                          'starting on the graph checks alone', file=sys.stderr, flush=True)
+                topics = {t for r in self.reports.values() for t in r}
+                need = S.readiness_shortfall(self.roles - silent, self.reports,
+                                             {t: self.count_subscribers(t) for t in topics})
             if not need:
-                t_settle = time.monotonic() + self.settle_s
+                t_settle = now + self.settle_s
                 while not stop and time.monotonic() < t_settle:
                     self.ex.spin_once(timeout_sec=0.05)
                 return not stop
-            if time.monotonic() > t_end:
+            if now > t_end:
                 msg = f'graph not ready after {self.ready_timeout_s:g} s: waiting for ' + '; '.join(need)
                 self._diag(0, cv.ERROR, msg)
                 print(f'sim_node: {msg}', file=sys.stderr, flush=True)

@@ -52,9 +52,10 @@ SIM_TOPICS = (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH, C.SEA_SURFA
 OWNED_TOPICS = SIM_TOPICS + (C.SIM_DIAGNOSTICS,)
 #: Samples between two foreign-participant checks (a graph query costs ~0.1 ms).
 FOREIGN_CHECK_EVERY = 500
-#: Topics the observer and MPC publish once per answered sample (in a launched graph; the
-#: observer's diagnostics are at 1 Hz + changes there, issue 16: not counted).
-LOOP_TOPICS = (C.STATE_ESTIMATE, C.ELEVATOR_CMD, C.MPC_DIAGNOSTICS)
+#: Topics the observer and MPC publish once per answered sample.  Their diagnostics are
+#: not counted: once per step only with diag_period_s:=0 (the launcher's choice for the
+#: MPC), else 1 Hz + changes, which the sim cannot predict.
+LOOP_TOPICS = (C.STATE_ESTIMATE, C.ELEVATOR_CMD)
 
 _FAULT_WHAT = {'nan-measurement': 'NaN depth and pitch', 'drop-measurement': 'nothing (dropped)',
                'stale-measurement': 'the last good reading (frozen sensor)',
@@ -114,6 +115,41 @@ def parse_roles(wait_for) -> Set[str]:
         raise BadInput(f"wait_for: unknown node(s) {', '.join(map(repr, bad))} "
                        f"(choose from {', '.join(ROLES)})")
     return set(roles)
+
+
+#: The waited-for roles that send readiness statuses (contract.MATCHED_PREFIX).
+REPORTING_ROLES = ('observer', 'mpc')
+
+
+def silent_roles(roles, reports: Dict[str, Dict[str, int]], waited_s: float, report_wait_s: float) -> Set[str]:
+    """The waited-for observer / MPC that sent no readiness status within ``report_wait_s``
+    of the graph checks passing: not an auv_dive node (a user's own controller), so the
+    sim starts on the graph checks alone rather than waiting for a status that never comes."""
+    if waited_s < report_wait_s:
+        return set()
+    return {r for r in REPORTING_ROLES if r in roles and r not in reports}
+
+
+def readiness_shortfall(roles, reports: Dict[str, Dict[str, int]], subscribers: Dict[str, int]) -> List[str]:
+    """What the latest readiness statuses still lack (empty = ready).
+
+    ``reports`` = {role: {topic: readers that role's writer has matched}},
+    ``subscribers`` = {topic: subscriptions the sim sees in the graph}.  Each
+    writer of a waited-for node must have matched every reader the sim sees:
+    discovery is pairwise, and a recorder the sim has matched may not yet be
+    matched by the observer, whose first estimates it would then miss.
+    """
+    need = []
+    for role in REPORTING_ROLES:
+        if role not in roles:
+            continue
+        rep = reports.get(role)
+        if rep is None:
+            need.append(f'a readiness status from the {role}')
+            continue
+        need += [f'the {role} to match {subscribers[t] - n} more reader(s) of {t} ({n}/{subscribers[t]})'
+                 for t, n in sorted(rep.items()) if n < subscribers.get(t, 0)]
+    return need
 
 
 def foreign_line(publishers: Dict[str, int], what: str = 'refusing to mix runs') -> Optional[str]:
