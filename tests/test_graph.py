@@ -139,18 +139,31 @@ class Probe:
 
 # --- the lockstep graph equals the in-process loop ---------------------------------------
 LOCKSTEP_TOPICS = ("/clock", "/auv/measurement", "/auv/ground_truth", "/auv/wave_wrench",
-                   "/auv/state_estimate", "/auv/elevator_cmd", "/auv/mpc/diagnostics")
+                   "/auv/state_estimate", "/auv/elevator_cmd")
+
+
+def _statuses(bag, topic):
+    """(readiness statuses, the other statuses) of a node's diagnostics in a bag; the
+    readiness ones (before the node's first input) are stamped 0 and say 'waiting for input'."""
+    from auv_dive_msgs_py import bag as B
+    from auv_dive_msgs_py import contract as C
+    from auv_dive_msgs_py import convert as cv
+
+    ready, other = [], []
+    for _, _, _, _, m in B.read_messages(bag, topics=[topic]):
+        (ready if cv.readiness_counts(m) is not None else other).append(m)
+    assert all(cv.header_ns(m) == 0 and m.status[0].message == C.WAITING_MESSAGE for m in ready)
+    return ready, other
 
 
 def _check_observer_statuses(bag, K, Ts_ns):
     """The observer's statuses in a launched graph (issue 16): the 1 Hz heartbeat (every 100th
     sample) and, in between, only a fault or a change of (level, fault, kind)."""
-    from auv_dive_msgs_py import bag as B
     from auv_dive_msgs_py import contract as C
     from auv_dive_msgs_py import convert as cv
 
-    got = [(cv.header_ns(m) // Ts_ns, cv.diagnostics_to_dict(m))
-           for _, _, _, _, m in B.read_messages(bag, topics=[C.OBSERVER_DIAGNOSTICS])]
+    ready, other = _statuses(bag, C.OBSERVER_DIAGNOSTICS)
+    got = [(cv.header_ns(m) // Ts_ns, cv.diagnostics_to_dict(m)) for m in other]
     ks = [k for k, _ in got]
     assert ks == sorted(set(ks)) and set(range(0, K, 100)) <= set(ks), ks
     assert len(ks) < K / 5, len(ks)
@@ -159,7 +172,7 @@ def _check_observer_statuses(bag, K, Ts_ns):
         key = (d["level"], d["values"].get("fault"), d["values"].get("kind"))
         assert k % 100 == 0 or d["level"] != 0 or key != prev, (k, d)
         prev = key
-    return len(ks)
+    return len(ks) + len(ready)
 
 
 def _bag_rows(bag, Ts_ns):
@@ -190,6 +203,8 @@ def test_lockstep_graph_equals_inprocess(tmp_path):
     assert res["topics"]["/auv/reference"] == 1
     assert res["sim"]["complete"] is True and res["sim"]["timeouts"] == 0
     bag = res["bag"]
+    ready, steps = _statuses(bag, "/auv/mpc/diagnostics")   # one status per step (diag_period_s 0)
+    assert len(steps) == K and len(ready) + K == res["topics"]["/auv/mpc/diagnostics"]
     assert _check_observer_statuses(bag, K, sc.Ts_ns) == res["topics"]["/auv/observer/diagnostics"]
     assert all(u["peak_rss_mb"] > 10 and u["cpu_s"] > 0 for u in res["usage"].values()), res["usage"]
     assert set(res["usage"]) == {"sim", "observer", "mpc", "recorder"}
@@ -262,7 +277,9 @@ def test_observer_node_alone_answers(ros, procs):
                 obs.update(np.array([0.51, cv.pitch_as_transported(0.011)]), np.radians(5.0) * 0.01)]
         got = [cv.odometry_to_x(m)[1] for _, m in probe.got["/auv/state_estimate"]]
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
-        assert probe.spin_until(lambda: len(probe.got["/auv/observer/diagnostics"]) >= 2, 5)
+        # two statuses about the samples (readiness statuses before the first input aside)
+        assert probe.spin_until(lambda: len([m for _, m in probe.got["/auv/observer/diagnostics"]
+                                             if cv.readiness_counts(m) is None]) >= 2, 5)
     finally:
         probe.close()
     assert procs.stop(p) == 0
@@ -281,10 +298,13 @@ def test_mpc_node_alone_answers(ros, procs):
         assert probe.spin_until(lambda: xmsg.get_subscription_count() > 0, 30), p.poll()
         time.sleep(0.3)
         xmsg.publish(cv.odometry_msg(30_000_000, [0.0, 0.0, 0.0, 0.0]))
-        assert probe.spin_until(lambda: probe.got["/auv/elevator_cmd"] and probe.got["/auv/mpc/diagnostics"], 20)
+        def step_statuses():   # not the readiness statuses sent before the first input
+            return [m for _, m in probe.got["/auv/mpc/diagnostics"] if cv.readiness_counts(m) is None]
+
+        assert probe.spin_until(lambda: probe.got["/auv/elevator_cmd"] and step_statuses(), 20)
         t_ns, delta = cv.elevator_to_delta(probe.got["/auv/elevator_cmd"][0][1])
         assert t_ns == 30_000_000 and np.isfinite(delta)
-        d = cv.diagnostics_to_dict(probe.got["/auv/mpc/diagnostics"][0][1])
+        d = cv.diagnostics_to_dict(step_statuses()[0])
         for key in ("solve_time_us", "qp_iterations", "converged", "active_constraints",
                     "max_violation", "fallback"):
             assert key in d["values"], d

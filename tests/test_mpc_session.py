@@ -105,6 +105,13 @@ def test_joining_lockstep_waits_for_the_sims_held_command():
     s = session(join_wait=True, t_start=100.0)
     s.on_sim_status({"held": 0.1})
     assert s.on_estimate(t(500), x_at(5), False, now=100.1) != []
+    # the wait counts from when the node starts answering (its writers matched), not from its build
+    s = session(join_wait=True, t_start=100.0, join_wait_s=2.0)
+    s.restart_join_wait(130.0)
+    assert s.on_estimate(t(500), x_at(5), False, now=131.0) == []
+    s.on_sim_status({"held": 0.1})
+    _, diag = split(s.on_estimate(t(501), x_at(5), False, now=131.5))
+    assert "the command the sim holds" in diag[0].message
 
 
 def test_gap_is_reported_then_controlled():

@@ -160,3 +160,50 @@ def test_bad_parameters_are_one_line_bad_input():
     with pytest.raises(BadInput, match="^faults: unknown fault kind"):
         parse_fault_param("melt@1", 10.0)
     assert not parse_fault_param("none", 10.0)
+
+
+# --- readiness (the observer's and MPC's matched readers cover the graph) -------------------
+def test_readiness_waits_for_a_status_then_for_every_reader_the_sim_sees():
+    from auv_dive_sim.nodes.sim_session import readiness_shortfall
+
+    roles = {"observer", "mpc", "recorder"}
+    subs = {C.STATE_ESTIMATE: 2, C.OBSERVER_DIAGNOSTICS: 2, C.ELEVATOR_CMD: 3, C.MPC_DIAGNOSTICS: 2}
+    need = readiness_shortfall(roles, {}, subs)
+    assert need == ["a readiness status from the observer", "a readiness status from the mpc"]
+    # the observer's writer has matched the MPC but not yet the recorder the sim already sees
+    reports = {"observer": {C.STATE_ESTIMATE: 1, C.OBSERVER_DIAGNOSTICS: 2},
+               "mpc": {C.ELEVATOR_CMD: 3, C.MPC_DIAGNOSTICS: 2}}
+    need = readiness_shortfall(roles, reports, subs)
+    assert len(need) == 1 and C.STATE_ESTIMATE in need[0] and "(1/2)" in need[0]
+    reports["observer"][C.STATE_ESTIMATE] = 3          # more than the sim sees: fine
+    assert readiness_shortfall(roles, reports, subs) == []
+    # roles not waited for are not asked
+    assert readiness_shortfall({"recorder"}, {}, subs) == []
+
+
+def test_a_node_without_readiness_statuses_is_started_on_the_graph_checks_after_the_wait():
+    from auv_dive_sim.nodes.sim_session import readiness_shortfall, silent_roles
+
+    roles = {"observer", "mpc"}
+    reports = {"observer": {C.STATE_ESTIMATE: 1}}
+    assert silent_roles(roles, reports, 2.9, 3.0) == set()
+    silent = silent_roles(roles, reports, 3.0, 3.0)
+    assert silent == {"mpc"}                               # a user's own controller
+    assert readiness_shortfall(roles - silent, reports, {C.STATE_ESTIMATE: 1}) == []
+
+
+def test_readiness_status_round_trips_and_other_statuses_are_not_readiness():
+    from auv_dive_msgs_py import convert as cv
+
+    class Pub:
+        def __init__(self, topic, n):
+            self.topic_name, self.n = topic, n
+
+        def get_subscription_count(self):
+            return self.n
+
+    m = cv.readiness_msg("auv_dive_observer", [Pub(C.STATE_ESTIMATE, 2), Pub(C.OBSERVER_DIAGNOSTICS, 1)])
+    assert cv.header_ns(m) == 0 and m.status[0].message == C.WAITING_MESSAGE
+    assert cv.readiness_counts(m) == {C.STATE_ESTIMATE: 2, C.OBSERVER_DIAGNOSTICS: 1}
+    step = cv.diagnostics_msg(0, "auv_dive_mpc", values={"solve_time_us": 40.0})
+    assert cv.readiness_counts(step) is None

@@ -337,3 +337,27 @@ def test_record_keeps_a_bag_per_run(tmp_path):
         m = flatten(json.load(f))
     assert row["pitch.max_abs_deg"] == str(m["pitch.max_abs_deg"]) and row["solve_time_us.median"] == str(
         m["solve_time_us.median"])   # the same run, not a second one
+
+
+def test_interrupt_right_after_a_row_file_keeps_that_row_in_the_table(tmp_path, monkeypatch):
+    """Ctrl-C between a row's file and the in-memory table: results.csv still lists it (rows/ is
+    the source of truth)."""
+    from auv_dive_sim.campaign import SweepSpec
+    from auv_dive_sim.campaign import run as R
+
+    spec = SweepSpec.from_flags(seeds="0-2", sets=["duration=0.05", "case=1"])
+    write = R._write_json
+    written = []
+
+    def write_then_interrupt(path, obj):
+        write(path, obj)
+        if os.sep + "rows" + os.sep in path:
+            written.append(path)
+            if len(written) == 2:
+                raise KeyboardInterrupt
+
+    monkeypatch.setattr(R, "_write_json", write_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        R.run_sweep(spec, str(tmp_path / "s"), workers=1, figures=False)
+    ids = sorted(r["id"] for r in _rows(tmp_path / "s"))
+    assert ids == sorted(os.path.basename(p)[:-5] for p in written) and len(ids) == 2

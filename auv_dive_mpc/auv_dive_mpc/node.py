@@ -128,6 +128,9 @@ class MpcNode(nc.AnsweringNode, Node):
     def _answer(self, msg):
         self._on_xhat(msg)
 
+    def _on_matched(self):
+        self.session.restart_join_wait(time.monotonic())
+
     # --- outputs ------------------------------------------------------------------
     def _publish(self, outputs):
         for o in outputs:

@@ -94,7 +94,8 @@ class MpcSession:
         self.max_coast_ns = int(max_coast_ns)
         # lockstep graph with expected subscribers: a restarted node waits for the sim's 'held'
         self.join_wait = bool(join_wait)
-        self.join_until = float(t_start) + float(join_wait_s)
+        self.join_wait_s = float(join_wait_s)
+        self.join_until = float(t_start) + self.join_wait_s
         self.answered = {}        # t_ns -> delta of the last few samples
         self.count = 0
         self.last_t = None        # stamp of the last estimate answered
@@ -104,6 +105,11 @@ class MpcSession:
         self.malformed = 0        # malformed input messages ignored
 
     # --- inputs ---------------------------------------------------------------
+    def restart_join_wait(self, now: float) -> None:
+        """The join wait counts from ``now`` (wall s): when the node starts answering, not when
+        it was built (waiting for its writers to match may take seconds under load)."""
+        self.join_until = float(now) + self.join_wait_s
+
     def on_sim_status(self, values: dict) -> None:
         held = values.get('held')
         if isinstance(held, (int, float)) and math.isfinite(held):

@@ -190,6 +190,9 @@ class AnsweringNode:
         from .. import convert as cv
         self.diag.publish(cv.readiness_msg(self._report_name, self._report_pubs))
 
+    def _on_matched(self):
+        """Called once the outputs are matched, before the first answer (a hook)."""
+
     def _input_seen(self):
         """The first input arrived: the run is on, no more readiness statuses."""
         if self._report_timer is not None:
@@ -211,6 +214,7 @@ class AnsweringNode:
             if missing:
                 print(f'{self.get_name()}: answering although not matched yet: ' + ', '.join(
                     f'{t} {have}/{want} subscribers' for t, have, want in missing), file=sys.stderr, flush=True)
+            self._on_matched()
             self._drain_queue, t_end = [], time.monotonic() + 0.2
             while not stop and time.monotonic() < t_end:
                 ex.spin_once(timeout_sec=0.02)

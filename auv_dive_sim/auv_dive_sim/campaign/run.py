@@ -171,6 +171,9 @@ def run_sweep(spec: SweepSpec, out: str, *, workers: int | None = None, engine: 
     except KeyboardInterrupt:
         if progress is not None:
             progress.close()
+        # rows/ is the source of truth: a row written just before the interrupt may not
+        # have reached `rows` yet (on_row writes the file first)
+        rows.update({k: v for k, v in load_rows(out).items() if k in kwargs_of})
         write_outputs(out, spec, rows, figures=False)
         raise
     if progress is not None:

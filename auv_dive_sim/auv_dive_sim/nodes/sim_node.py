@@ -195,9 +195,17 @@ class SimNode(Node):
         t_end = time.monotonic() + self.ready_timeout_s
         t_graph = None        # when the graph checks (missing()) first passed
         silent = set()        # waited-for nodes that send no readiness status
+        t_foreign = 0.0
         while not stop:
             need = self.missing()
             now = time.monotonic()
+            if now >= t_foreign:
+                # a second sim already running would feed our observer and MPC (they then
+                # stop reporting readiness): refuse now instead of timing out
+                t_foreign = now + 0.25
+                self.foreign_found = self.foreign()
+                if self.foreign_found:
+                    return False
             if need:
                 t_graph = None
             else:
@@ -261,6 +269,8 @@ class SimNode(Node):
     # --- the loops ---------------------------------------------------------------
     def run(self, stop) -> int:
         if not self.wait_ready(stop):
+            if self.foreign_found and not stop:
+                return self._refuse(self.foreign_found)
             return 0 if stop else 1
         self.foreign_found = self.foreign()
         if self.foreign_found:
