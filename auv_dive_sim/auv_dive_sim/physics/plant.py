@@ -218,6 +218,7 @@ class RemusPlant(_Plant):
         self._n11, self._n12 = N[0, 0], N[0, 1]
         self._n21, self._n22 = N[1, 0], N[1, 1]
         self._Minv = np.linalg.inv(c.M1()[:2, :2])
+        self._Minv_f = tuple(float(v) for v in self._Minv.ravel())
         self._Zd, self._Md = c.fin_force(U)
         self._Zww, self._Mqq = c.Z_ww, c.M_qq
         self._mzg = c.m * c.zg
@@ -311,6 +312,49 @@ class RemusPlant(_Plant):
                          w * ct - self.U * st, q])
 
     def _advance(self, x, t, delta):
+        if not self.wave_hold:
+            return self._advance_per_stage(x, t, delta)
+        # wave_hold: the load and the sea surface of (t_i, x_i) are held over
+        # the RK4 step, as the sampled w(k) of eq. (5).  The stages run on
+        # Python floats (4 numbers: numpy's per-call cost would dominate); the
+        # operations and their order are those of ``_advance_per_stage``, so
+        # the result is bit for bit the numpy RK4 with the same held load.
+        h = self.Ts / self.substeps
+        h2, h6 = h / 2, h / 6
+        f = self._rhs_held
+        wave0 = None
+        w, q, z, th = (float(v) for v in x)
+        for i in range(self.substeps):
+            wave, eta = self._loads_surface(t + i * h, (w, q, z, th))
+            if wave0 is None:
+                wave0 = wave
+            Zw, Mw = float(wave[0]), float(wave[1])
+            a1, b1, c1, d1 = f(w, q, z, th, delta, Zw, Mw, wave, eta)
+            a2, b2, c2, d2 = f(w + h2 * a1, q + h2 * b1, z + h2 * c1, th + h2 * d1, delta, Zw, Mw, wave, eta)
+            a3, b3, c3, d3 = f(w + h2 * a2, q + h2 * b2, z + h2 * c2, th + h2 * d2, delta, Zw, Mw, wave, eta)
+            a4, b4, c4, d4 = f(w + h * a3, q + h * b3, z + h * c3, th + h * d3, delta, Zw, Mw, wave, eta)
+            w = w + h6 * (a1 + 2 * a2 + 2 * a3 + a4)
+            q = q + h6 * (b1 + 2 * b2 + 2 * b3 + b4)
+            z = z + h6 * (c1 + 2 * c2 + 2 * c3 + c4)
+            th = th + h6 * (d1 + 2 * d2 + 2 * d3 + d4)
+        return np.array([w, q, z, th]), wave0
+
+    def _rhs_held(self, w, q, z, th, delta, Zw, Mw, wave, eta):
+        """``rhs`` on floats for a held load (Zw, Mw = wave) and surface eta: the 4 numbers of x_dot."""
+        st, ct = math.sin(th), math.cos(th)
+        s = self.strips.immersion(z, th, eta)
+        if not float(s.min()) >= self.strips.R:   # HullStrips.fully_submerged
+            return tuple(self._rhs_surface(np.array([w, q, z, th]), delta, wave, s).tolist())
+        Fz = (self._n11 * w + self._n12 * q + self._Zww * w * abs(w)
+              + self._WB * ct + self._Zd * delta + Zw)
+        Fm = (self._n21 * w + self._n22 * q + self._Mqq * q * abs(q) - self._mzg * w * q
+              + self._Ms * st + self._Mc * ct + self._Md * delta + Mw)
+        m00, m01, m10, m11 = self._Minv_f
+        return (m00 * Fz + m01 * Fm, m10 * Fz + m11 * Fm, w * ct - self.U * st, q)
+
+    def _advance_per_stage(self, x, t, delta):
+        """RK4 on numpy arrays (the reference of ``_advance``); wave_hold False re-evaluates the
+        load and the surface at every stage."""
         h = self.Ts / self.substeps
         wave0 = None
         for i in range(self.substeps):

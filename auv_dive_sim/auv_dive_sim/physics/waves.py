@@ -89,6 +89,8 @@ __all__ = ["SeaState", "WaveField", "pm_spectrum", "no_waves", "G", "STRETCHINGS
 
 #: Kinematics near the free surface: Wheeler stretching, or linear theory at the mean-level depth.
 STRETCHINGS = ("wheeler", "linear")
+#: Steps of the phase rotation between exact re-anchorings (WaveField._phasor).
+PHASOR_ANCHOR = 64
 
 
 def _finite(name: str, value, *, lo: float | None = None, lo_open: bool = False) -> float:
@@ -206,6 +208,7 @@ class WaveField:
         self._calm = not np.any(self.alpha > 0) and sea.subtract_calm_drag
         # integration weights: Z = dx sum f, M = -dx sum x f
         self._Wzm = np.vstack([np.full(n, self.dx), -self.x_strips * self.dx])
+        self._init_fast()
 
     # ------------------------------------------------------------------
     @classmethod
@@ -272,14 +275,140 @@ class WaveField:
         """The free surface's z (odom_ned, down positive: a crest is negative) over the CB at time t."""
         if self._calm:
             return 0.0
-        return -float(np.cos(self.omega_e * float(t) + self.phases) @ self.alpha)
+        # the phasor of the same t serves the loads of the step that follows (``_phasor``)
+        return -float(self.alpha @ self._phasor(float(t)).real)
 
     def loads(self, t: float, x) -> np.ndarray:
         """[Z_wave (N, body z down), M_wave (N m, nose up)] at time t, state x (eq. 7, E5, E6)."""
         return self.loads_and_surface(t, x)[0]
 
     def loads_and_surface(self, t: float, x) -> tuple[np.ndarray, np.ndarray]:
-        """(loads as ``loads``, eta at ``strips.points``) at time t, state x."""
+        """(loads as ``loads``, eta at ``strips.points``) at time t, state x.
+
+        The sums of the module docstring (eq. 7 with E5, E6, Wheeler stretching)
+        written as real matrix products over (points x components), with the
+        per-component phase e^{i(w_e t + phi)} from ``_phasor``; equal to
+        ``loads_and_surface_reference`` to rounding (tests/test_waves.py).
+        """
+        if self._calm:
+            return np.zeros(2), np.zeros(self.strips.n + 1)
+        w, q, z, theta = float(x[0]), float(x[1]), float(x[2]), float(x[3])
+        st, ct = math.sin(theta), math.cos(theta)
+        N, S = self.omega.size, self.x_strips.size
+        cs = self._cs
+        ph = self._phasor(float(t))
+        # cs = [[cos psi0, sin psi0], [sin psi0, cos psi0]], psi0 = w_e t + phi (the phase at body x = 0)
+        cs[0, :N] = ph.real
+        cs[0, N:] = ph.imag
+        cs[1, :N] = ph.imag
+        cs[1, N:] = ph.real
+        # eta_j = sum alpha Re(e^{i psi0} e^{-i k x_j cos beta}) = sum alpha (c Cx - s Sx)
+        eta = self._CSx @ (self._alpha_pm * cs[0])                  # (S + 1,)
+        xs = self.x_strips
+        d = z - xs * st                                            # strip axis depth below z = 0
+        s_imm = d + eta[:S]                                        # ... below the local surface
+        wet = float(s_imm.min()) >= self._R
+        # Wheeler: kinematics at the depth below the local surface; linear: below z = 0
+        depth = np.maximum(s_imm if self._wheeler else d, 0.0)
+        # e^{-k_i depth_j}, (S, N): the one transcendental per (strip, component)
+        att = self._att
+        np.multiply(depth[:, None], self._negk_row, out=att)
+        np.exp(att, out=att)
+        # sum_i W_i e^{i psi0_i} (Cx + i Sx)_ji e^-kd_ji, re and im, for W = alpha w, alpha w^2:
+        # R = (Cx e^-kd) Vc^T + (Sx e^-kd) Vs^T with the rows of Vc, Vs as in _init_fast
+        KC, KS = self._KC, self._KS
+        np.multiply(self._CxT, att, out=KC)
+        np.multiply(self._SxT, att, out=KS)
+        Vc, Vs = self._Vc, self._Vs
+        np.multiply(self._Wc, cs[0], out=self._Vc4)
+        np.multiply(self._Ws, cs[1], out=self._Vs4)
+        R = KC @ Vc.T                                              # (S, 4)
+        R += KS @ Vs.T
+        R = R.T                                                    # rows: cos_v, sin_v, cos_a, sin_a
+        hb = self.cos_beta * st
+        # w_up = -sin_v, a_up = -cos_a, u = cos_v, u_dot = -sin_a: the body z (down) components
+        # v_n = -w_up ct + u hb and a_n = -a_up ct + u_dot hb, with the negations folded in (exact)
+        v_n = R[1] * ct + R[0] * hb
+        a_n = R[2] * ct - R[3] * hb
+        v_s = w - xs * q
+        v_rel = v_n - v_s
+        drag = v_rel * np.abs(v_rel)
+        if self.sea.subtract_calm_drag:
+            drag += v_s * np.abs(v_s)
+        f = self._cm * a_n + self._cd * drag
+        if not wet:  # f(s) = 1 exactly for s >= R: skip the circle-segment fraction when all are wet
+            f = f * submerged_fraction(s_imm, self._R)
+        return self._Wzm @ f, eta
+
+    # --- fast path: constants and the phase rotation -------------------
+    def _init_fast(self) -> None:
+        """Constants of ``loads_and_surface`` (everything that does not depend on (t, x))."""
+        N, S = self.omega.size, self.strips.n
+        Cx, Sx = self._Ex.real, self._Ex.imag                      # cos, sin of -k x cos(beta), (N, S + 1)
+        self._CSx = np.ascontiguousarray(np.hstack([Cx.T, Sx.T]))  # (S + 1, 2N)
+        self._alpha_pm = np.concatenate([self.alpha, -self.alpha])
+        self._CxT = np.ascontiguousarray(Cx[:, :S].T)              # (S, N)
+        self._SxT = np.ascontiguousarray(Sx[:, :S].T)
+        self._negk_row = -self.k
+        Wv, Wa = self._Wva
+        # with cs = [[c, s], [s, c]] (c, s = cos, sin psi0, length 2N each row):
+        # Vc = Wc * [c, s] gives rows [Wv c, Wv s, Wa c, Wa s] (as 4 x N),
+        # Vs = Ws * [s, c] gives rows [-Wv s, Wv c, -Wa s, Wa c]
+        # so R[:, 0] = sum Wv Re(e^{i psi}) e^-kd, R[:, 1] its Im, R[:, 2], R[:, 3] the same for Wa
+        self._Wc = np.concatenate([Wv, Wv, Wa, Wa]).reshape(2, 2 * N)
+        self._Ws = np.concatenate([-Wv, Wv, -Wa, Wa]).reshape(2, 2 * N)
+        self._cs = np.empty((2, 2 * N))
+        self._att = np.empty((S, N))
+        self._KC = np.empty((S, N))
+        self._KS = np.empty((S, N))
+        self._Vc4 = np.empty((2, 2 * N))
+        self._Vs4 = np.empty((2, 2 * N))
+        self._Vc = self._Vc4.reshape(4, N)
+        self._Vs = self._Vs4.reshape(4, N)
+        self._ph_t = math.nan      # time of the cached phasor
+        self._ph = None
+        self._ph_t0 = math.nan     # anchor time (exact trig) and steps since it
+        self._ph_n = 0
+        self._ph_dt = 0.0          # the step the rotation advances by
+        self._ph_step = None       # e^{i w_e dt}
+
+    def _phasor(self, t: float) -> np.ndarray:
+        """e^{i(w_e t + phi)} per component (complex, (N,); do not modify).
+
+        A sampled run asks for t_k = k Ts in order, so the phasor is advanced by
+        one complex multiply, e^{i w_e (t + dt)} = e^{i w_e t} e^{i w_e dt},
+        instead of N sines and cosines.  The multiply adds ~1 ulp of phase per
+        step, so the exact trig is re-anchored every ``PHASOR_ANCHOR`` steps
+        (drift <= ~64 ulp, well under 1e-12); any other t (a new step, a jump
+        back, substeps) is evaluated exactly and becomes the new anchor.
+        """
+        if t == self._ph_t:
+            return self._ph
+        n = self._ph_n + 1
+        # t must be the anchor plus n steps to within the rounding of t itself
+        if (n < PHASOR_ANCHOR and self._ph_dt > 0.0
+                and abs(t - (self._ph_t0 + n * self._ph_dt)) <= 4.0 * math.ulp(t)):
+            ph = self._ph * self._ph_step
+            self._ph_n = n
+        else:
+            dt = t - self._ph_t
+            if not dt > 0.0 or abs(t - (self._ph_t0 + n * self._ph_dt)) > 4.0 * math.ulp(t):
+                # a different cadence (or the first call): learn it from this pair of calls
+                if dt > 0.0 and math.isfinite(dt):
+                    self._ph_dt = dt
+                    self._ph_step = np.exp(1j * self.omega_e * dt)
+                else:
+                    self._ph_dt = 0.0
+            ph = np.exp(1j * (self.omega_e * t + self.phases))
+            self._ph_t0 = t
+            self._ph_n = 0
+        self._ph_t = t
+        self._ph = ph
+        return ph
+
+    def loads_and_surface_reference(self, t: float, x) -> tuple[np.ndarray, np.ndarray]:
+        """The straightforward evaluation of ``loads_and_surface`` (complex (N, S + 1) matrices,
+        exact trig at t): the reference the fast path is tested against."""
         if self._calm:
             return np.zeros(2), np.zeros(self.strips.n + 1)
         w, q, z, theta = float(x[0]), float(x[1]), float(x[2]), float(x[3])
@@ -311,6 +440,8 @@ class WaveField:
             drag = drag + v_s * np.abs(v_s)
         f = (self._cm * a_n + self._cd * drag) * frac
         return self._Wzm @ f, eta
+
+
 
 
 def no_waves(U: float = 1.51, hull: RemusCoefficients | None = None) -> WaveField:
