@@ -231,6 +231,9 @@ class RemusPlant(_Plant):
         # |x|^p weights of the strip fractions (p = 0: force, 1: force-moment, 2: moment, 3: q|q| drag)
         self._wp = np.array([ax**p / np.sum(ax**p) for p in range(4)])
         self._eta0 = np.zeros(self.strips.n + 1)
+        # the deep test of _advance: R plus 1e-9 m, far above the rounding of s_j (~1e-15 m)
+        self._pmax = float(np.max(np.abs(self.strips.points)))
+        self._R_margin = self.strips.R + 1e-9
         self._Bj = self.B / self.strips.n                          # buoyancy per strip, fully wet
         self._area = math.pi * self.strips.R ** 2
         self._rigid = (c.m, -c.m * c.xg, -c.m * c.xg, c.Iyy)
@@ -329,22 +332,28 @@ class RemusPlant(_Plant):
             if wave0 is None:
                 wave0 = wave
             Zw, Mw = float(wave[0]), float(wave[1])
-            a1, b1, c1, d1 = f(w, q, z, th, delta, Zw, Mw, wave, eta)
-            a2, b2, c2, d2 = f(w + h2 * a1, q + h2 * b1, z + h2 * c1, th + h2 * d1, delta, Zw, Mw, wave, eta)
-            a3, b3, c3, d3 = f(w + h2 * a2, q + h2 * b2, z + h2 * c2, th + h2 * d2, delta, Zw, Mw, wave, eta)
-            a4, b4, c4, d4 = f(w + h * a3, q + h * b3, z + h * c3, th + h * d3, delta, Zw, Mw, wave, eta)
+            # min_j s_j >= z - max|x_j| |sin theta| + min eta: above R (with room for the rounding
+            # of s_j) every strip and the fin are under, without forming s
+            lo = float(eta.min()) - self._R_margin
+            a1, b1, c1, d1 = f(w, q, z, th, delta, Zw, Mw, wave, eta, lo)
+            a2, b2, c2, d2 = f(w + h2 * a1, q + h2 * b1, z + h2 * c1, th + h2 * d1, delta, Zw, Mw, wave, eta, lo)
+            a3, b3, c3, d3 = f(w + h2 * a2, q + h2 * b2, z + h2 * c2, th + h2 * d2, delta, Zw, Mw, wave, eta, lo)
+            a4, b4, c4, d4 = f(w + h * a3, q + h * b3, z + h * c3, th + h * d3, delta, Zw, Mw, wave, eta, lo)
             w = w + h6 * (a1 + 2 * a2 + 2 * a3 + a4)
             q = q + h6 * (b1 + 2 * b2 + 2 * b3 + b4)
             z = z + h6 * (c1 + 2 * c2 + 2 * c3 + c4)
             th = th + h6 * (d1 + 2 * d2 + 2 * d3 + d4)
         return np.array([w, q, z, th]), wave0
 
-    def _rhs_held(self, w, q, z, th, delta, Zw, Mw, wave, eta):
-        """``rhs`` on floats for a held load (Zw, Mw = wave) and surface eta: the 4 numbers of x_dot."""
+    def _rhs_held(self, w, q, z, th, delta, Zw, Mw, wave, eta, lo):
+        """``rhs`` on floats for a held load (Zw, Mw = wave) and surface eta: the 4 numbers of x_dot.
+
+        ``lo``: min(eta) - R - a rounding margin (see ``_advance``)."""
         st, ct = math.sin(th), math.cos(th)
-        s = self.strips.immersion(z, th, eta)
-        if not float(s.min()) >= self.strips.R:   # HullStrips.fully_submerged
-            return tuple(self._rhs_surface(np.array([w, q, z, th]), delta, wave, s).tolist())
+        if z - self._pmax * abs(st) + lo < 0.0:   # near the surface: decide on s itself
+            s = self.strips.immersion(z, th, eta)
+            if not float(s.min()) >= self.strips.R:   # HullStrips.fully_submerged
+                return tuple(self._rhs_surface(np.array([w, q, z, th]), delta, wave, s).tolist())
         Fz = (self._n11 * w + self._n12 * q + self._Zww * w * abs(w)
               + self._WB * ct + self._Zd * delta + Zw)
         Fm = (self._n21 * w + self._n22 * q + self._Mqq * q * abs(q) - self._mzg * w * q

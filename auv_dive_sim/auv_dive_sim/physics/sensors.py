@@ -14,6 +14,9 @@ from auv_dive_msgs_py.model import C
 
 __all__ = ["Sensors"]
 
+#: eq. (3): y = [z, theta], C = [0 0 1 0; 0 0 0 1]
+_C_SELECTS = bool(np.array_equal(C, [[0, 0, 1, 0], [0, 0, 0, 1]]))
+
 
 def _sigma(name, value) -> float:
     return as_number(name, value, nonneg=True)
@@ -38,7 +41,11 @@ class Sensors:
 
     def measure(self, x) -> np.ndarray:
         """y = [z, theta] + noise for the true state x = [w, q, z, theta]."""
-        y = C @ np.asarray(x, float)
-        if np.any(self.sigma > 0):
+        if _C_SELECTS:  # C picks z and theta: the same numbers as C @ x without the matrix product
+            y = np.array([float(x[2]), float(x[3])])
+        else:
+            y = C @ np.asarray(x, float)
+        sig = self.sigma
+        if sig[0] > 0 or sig[1] > 0:
             y = y + self.sigma * self._rng.standard_normal(2)
         return y
