@@ -25,6 +25,15 @@ __all__ = ['ControllerBase', 'StepResult', 'FEAS_TOL']
 FEAS_TOL = 1e-7
 
 
+def _all_finite(values) -> bool:
+    """Every float of a short list finite (cheaper than np.all(np.isfinite(.)) at this size)."""
+    isf = math.isfinite
+    for v in values:
+        if not isf(v):
+            return False
+    return True
+
+
 @dataclass(frozen=True, slots=True)
 class StepResult:
     """What one controller step returns (the runner and the node read this)."""
@@ -116,13 +125,15 @@ class ControllerBase:
     def check_reference(self, ref) -> np.ndarray:
         """[z_ref, theta_ref] as floats inside this tuning's output bounds, or BadInput."""
         r = np.asarray(ref, dtype=float).reshape(-1)
-        if r.shape != (2,) or not np.all(np.isfinite(r)):
+        # checks in floats: np.isfinite/np.all cost more than the rest of this check
+        if r.shape != (2,) or not _all_finite(r.tolist()):
             raise BadInput(f"reference must be two finite numbers [z_ref, theta_ref], got {ref!r}")
+        z, th = r.tolist()
         c = self.config
-        if not (c.theta_min_rad <= r[1] <= c.theta_max_rad):
-            raise BadInput(f"theta_ref {r[1]:.6g} rad outside the pitch bounds [{c.theta_min_rad:.6g}, {c.theta_max_rad:.6g}]")
-        if (c.z_min is not None and r[0] < c.z_min) or (c.z_max is not None and r[0] > c.z_max):
-            raise BadInput(f"z_ref {r[0]:.6g} m outside the depth bounds [{c.z_min}, {c.z_max}]")
+        if not (c.theta_min_rad <= th <= c.theta_max_rad):
+            raise BadInput(f"theta_ref {th:.6g} rad outside the pitch bounds [{c.theta_min_rad:.6g}, {c.theta_max_rad:.6g}]")
+        if (c.z_min is not None and z < c.z_min) or (c.z_max is not None and z > c.z_max):
+            raise BadInput(f"z_ref {z:.6g} m outside the depth bounds [{c.z_min}, {c.z_max}]")
         return r
 
     def _apply(self, du0: float) -> float:
@@ -146,7 +157,7 @@ class ControllerBase:
         t0 = time.perf_counter_ns()
         ref = self.check_reference(ref)
         x = np.asarray(xhat, dtype=float).reshape(-1)
-        if x.shape != (4,) or not np.all(np.isfinite(x)):
+        if x.shape != (4,) or not _all_finite(x.tolist()):
             self.x_prev = None
             return self._hold(t0, "nonfinite-state")
         return self._step(x, ref, t0)

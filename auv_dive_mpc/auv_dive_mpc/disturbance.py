@@ -88,9 +88,14 @@ class SteadyTarget:
         n = np.array([B[1], -B[0]])
         self.n, self.alpha, self.beta, self.gamma = n, float(n @ a), float(n @ c1), float(n @ c2)
         self.D2 = np.asarray(model.D, float)[:2]
+        (self.d00, self.d01), (self.d10, self.d11) = self.D2.tolist()
+        self.n0, self.n1 = float(n[0]), float(n[1])
 
     def theta(self, b) -> float:
-        eps = float(self.n @ (self.D2 @ b))
+        return self.theta_of(float(self.n @ (self.D2 @ b)))
+
+    def theta_of(self, eps: float) -> float:
+        """``theta`` given eps = n.(D b) (the step's hot path forms it in floats)."""
         al, be, ga = self.alpha, self.beta, self.gamma
         lin = -eps / al
         best = lin
@@ -120,6 +125,7 @@ class DisturbanceHook:
         self.use_forecast = bool(forecast and load.has_waves)
         self.d = None
         self.target = SteadyTarget(base_model)
+        self._Dp = np.asarray(pmodel.D, float).tolist()
         if self.use_forecast:
             Tp = pmodel.Ts
             lp = load.resampled(Tp)
@@ -144,6 +150,18 @@ class DisturbanceHook:
     @property
     def active(self) -> bool:
         return self.d is not None and (self.use_bias or self.use_forecast)
+
+    def fast_terms(self):
+        """(D_p b^ as 4 floats or None, theta_s or None): ``bias_term`` and the target
+        pitch of ``reference`` in Python floats, for the controller's per-step path."""
+        if not self.use_bias:
+            return None, None
+        sl = self.load.bias_slice
+        b0, b1 = self.d[sl].tolist()
+        cb = [r0 * b0 + r1 * b1 for r0, r1 in self._Dp]
+        t = self.target
+        eps = t.n0 * (t.d00 * b0 + t.d01 * b1) + t.n1 * (t.d10 * b0 + t.d11 * b1)
+        return cb, t.theta_of(eps)
 
     def bias_term(self) -> np.ndarray | None:
         """D_p b^ for the constant term c, or None."""

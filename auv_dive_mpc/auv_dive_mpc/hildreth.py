@@ -239,17 +239,29 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
     box QP of Nu = 2: numpy's per-call overhead would dominate).  Same sweeps, stopping
     test, polish and result as ``hildreth`` given Einv (a 2x2 as a tuple of 4), eta =
     -E^-1 F, the rows of M (pairs), gamma and the warm start; the caller has done step (d).
-    Returns (u0, u1, lam, iterations, converged, max_violation)."""
+    Returns (u0, u1, lam, iterations, converged, max_violation).
+
+    The sweep of eq. (68) needs the dual gradient (H lambda + K)_i; with
+    u = eta - P lambda (eq. 69, P = E^-1 M') it is gamma_i - M_i u, so the primal
+    iterate is carried along (u -= P_i d after each change d of lambda_i) and a row
+    costs O(1) instead of O(m): the same Gauss-Seidel iterates, without H."""
     i00, i01, i10, i11 = Einv
     e0, e1 = eta
     m = len(M)
-    # P = E^-1 M' (columns p_i), H = M P, K = gamma - M eta
-    P = [(i00 * a + i01 * b, i10 * a + i11 * b) for a, b in M]
-    H = [[a * p0 + b * p1 for (p0, p1) in P] for a, b in M]
-    K = [g - (a * e0 + b * e1) for (a, b), g in zip(M, gamma)]
+    P = [(i00 * a + i01 * b, i10 * a + i11 * b) for a, b in M]      # columns of E^-1 M'
     lam = [x if x > 0.0 and math.isfinite(x) else 0.0 for x in lam0]
-    diag = [H[i][i] for i in range(m)]
-    rng = range(m)
+    u0, u1 = e0, e1
+    rows = []
+    for i in range(m):
+        a, b = M[i]
+        p0, p1 = P[i]
+        hii = a * p0 + b * p1                                       # h_ii of eq. (66)
+        if hii > ZERO_ROW:                                          # empty rows never divide (E11)
+            rows.append((i, a, b, gamma[i], p0, p1, hii))
+        li = lam[i]
+        if li != 0.0:
+            u0 -= p0 * li
+            u1 -= p1 * li
     tol2 = tol * tol
     last = None
     tried = set()
@@ -258,32 +270,28 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
     for it in range(1, max_iter + 1):
         dsq = 0.0
         nsq = 0.0
-        for i in rng:
-            hii = diag[i]
-            if hii <= ZERO_ROW:
-                continue
-            hi = H[i]
-            s = K[i]
-            for j in rng:
-                s += hi[j] * lam[j]
+        for i, a, b, g, p0, p1, hii in rows:
             old = lam[i]
-            new = old - s / hii
+            new = old - (g - a * u0 - b * u1) / hii                 # eq. (68)
             if new < 0.0:
-                new = 0.0
+                new = 0.0                                           # eq. (67)
             d = new - old
+            if d != 0.0:
+                u0 -= p0 * d
+                u1 -= p1 * d
+                lam[i] = new
             dsq += d * d
             nsq += new * new
-            lam[i] = new
         if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
             converged = True
             break
         if not math.isfinite(nsq):
             break
         if polish:
-            support = tuple(i for i in rng if lam[i] > 0.0)
+            support = tuple(i for i in range(m) if lam[i] > 0.0)
             if support and support == last and support not in tried:
                 tried.add(support)
-                pl = _polish2(H, K, eta, P, M, gamma, support, polish_feas_tol)
+                pl = _polish2(eta, P, M, gamma, support, polish_feas_tol)
                 if pl is not None:
                     lam = pl
                     converged = True
@@ -292,8 +300,12 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
     if not all(math.isfinite(x) for x in lam):
         lam = [0.0] * m
         converged = False
-    u0 = e0 - sum(P[i][0] * lam[i] for i in rng)
-    u1 = e1 - sum(P[i][1] * lam[i] for i in rng)
+    # eq. (69) afresh from the final multipliers (not the running iterate)
+    u0, u1 = e0, e1
+    for (p0, p1), li in zip(P, lam):
+        if li != 0.0:
+            u0 -= p0 * li
+            u1 -= p1 * li
     viol = 0.0
     for (a, b), g in zip(M, gamma):
         v = a * u0 + b * u1 - g
@@ -302,27 +314,39 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
     return u0, u1, lam, it, converged, viol
 
 
-def _polish2(H, K, eta, P, M, gamma, support, feas_tol):
-    """``_polish`` in floats for 2 variables (support of 1 or 2 rows in closed form)."""
+def _polish2(eta, P, M, gamma, support, feas_tol):
+    """``_polish`` in floats for 2 variables (support of 1 or 2 rows in closed form);
+    the entries of H = M P and K = gamma - M eta it needs are formed here."""
+    e0, e1 = eta
+
+    def h(i, j):
+        return M[i][0] * P[j][0] + M[i][1] * P[j][1]
+
+    def k(i):
+        return gamma[i] - (M[i][0] * e0 + M[i][1] * e1)
+
     if len(support) > 2:        # > 2 rows on 2 variables: dependent; the numpy path decides
-        lam = _polish(np.array(H), np.array(K), np.array(eta), np.array(P).T, np.array(M),
-                      np.array(gamma), support, feas_tol)
+        m = len(M)
+        H = np.array([[h(i, j) for j in range(m)] for i in range(m)])
+        K = np.array([k(i) for i in range(m)])
+        lam = _polish(H, K, np.array(eta), np.array(P).T, np.array(M), np.array(gamma), support, feas_tol)
         return None if lam is None else lam.tolist()
     if len(support) == 1:
         a = support[0]
-        h = H[a][a]
-        if h == 0.0:
+        hh = h(a, a)
+        if hh == 0.0:
             return None
-        lamA = [-K[a] / h]
-        res = abs(h * lamA[0] + K[a])
-        nK = abs(K[a])
+        ka = k(a)
+        lamA = [-ka / hh]
+        res = abs(hh * lamA[0] + ka)
+        nK = abs(ka)
     else:
         a, b = support
-        h00, h01, h10, h11 = H[a][a], H[a][b], H[b][a], H[b][b]
+        h00, h01, h10, h11 = h(a, a), h(a, b), h(b, a), h(b, b)
         det = h00 * h11 - h01 * h10
         if det == 0.0:
             return None
-        ka, kb = -K[a], -K[b]
+        ka, kb = -k(a), -k(b)
         lamA = [(h11 * ka - h01 * kb) / det, (h00 * kb - h10 * ka) / det]
         res = math.hypot(h00 * lamA[0] + h01 * lamA[1] - ka, h10 * lamA[0] + h11 * lamA[1] - kb)
         nK = math.hypot(ka, kb)
@@ -330,11 +354,11 @@ def _polish2(H, K, eta, P, M, gamma, support, feas_tol):
         return None
     if res > 1e-9 * (1.0 + nK):
         return None
-    u0 = eta[0] - sum(P[i][0] * l for i, l in zip(support, lamA))
-    u1 = eta[1] - sum(P[i][1] * l for i, l in zip(support, lamA))
+    u0 = e0 - sum(P[i][0] * l for i, l in zip(support, lamA))
+    u1 = e1 - sum(P[i][1] * l for i, l in zip(support, lamA))
     if max(a_ * u0 + b_ * u1 - g for (a_, b_), g in zip(M, gamma)) > feas_tol:
         return None
-    lam = [0.0] * len(K)
+    lam = [0.0] * len(M)
     for i, l in zip(support, lamA):
         lam[i] = l
     return lam

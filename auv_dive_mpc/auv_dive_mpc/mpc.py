@@ -24,13 +24,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import FEAS_TOL, ControllerBase, StepResult
+from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
+
 from .hildreth import QPResult, hildreth, hildreth2, solve_exact
 from .linearise import linearise_fast
-from .prediction import output_powers, prediction_matrices, ramp_matrix
+from .prediction import BandPrediction, prediction_matrices
 from .tuning import MpcConfig
 
 #: Slack of Hildreth's unconstrained check, step (d) (hildreth's default feas_tol).
 _UNC_TOL = 1e-12
+# the ufunc reductions: ndarray.max()/min() add a Python wrapper (~1.5 us each here)
+_max = np.maximum.reduce
+_min = np.minimum.reduce
 
 
 
@@ -67,24 +72,30 @@ class MpcNmol(ControllerBase):
         # fast path (issue 16): fixed parts of eq. (50)-(55), built once
         Np, Nu, p = config.Np, config.Nu, self._C.shape[0]
         self._p = p
-        self._S = ramp_matrix(Np, Nu, config.move_block)          # Theta = S h (eq. 51)
-        self._V = np.zeros((4, 3))                                # columns [x^, B, c]
-        self._V[:, 1] = self._B
-        self._qv = self.qvec.reshape(Np, p)
-        lo = np.full(p, -np.inf)
-        hi = np.full(p, np.inf)
-        for (o, ymin, ymax) in self.output_bounds:
-            lo[o], hi[o] = ymin, ymax
-        self._ylo, self._yhi = lo, hi
+        self._band = None
+        if BandPrediction.selection(self._C) is not None and self._A.shape == (4, 4):
+            band = self._band = BandPrediction(self._A, self._B, self._C, Np, Nu, config.move_block)
+            nx = band.nx
+            # eq. (56) weights on the output rows of x(1..Np), 0 on the other states and x(0)
+            self._qfull = np.zeros(band.n)
+            for o, row in enumerate(band.rows):
+                self._qfull[nx + row::nx] = self.qvec[o::p]
+            # (first state row of the output, y_min, y_max) per bounded output (eq. 55)
+            self._fast_bounds = [(nx + band.rows[o], ymin, ymax) for (o, ymin, ymax) in self.output_bounds]
+        self._A2 = self._A[:2, :2].ravel().tolist()
+        self._Bl = self._B.tolist()
+        self._affine = config.linearisation == "affine"
         self._box_l1 = self.cons.box_l1.tolist()
-        self._box_rows = {}          # kept input rows (tuple) -> (M, index)
+        self._rate_gamma = [self.du_max] * (2 * Nu)
+        self._box_rows = {}          # kept input rows (tuple) -> (rows as pairs, M, index)
 
     @property
     def last_qp(self) -> QPInstance | None:
         """The QP of the last solved step (for cross-checks)."""
         if self._last is None or isinstance(self._last, QPInstance):
             return self._last
-        self._last = QPInstance(*self._last)
+        E, F, M, gamma, u_prev = self._last          # the fast path keeps floats
+        self._last = QPInstance(np.array(E, float), np.array(F, float), M, np.array(gamma, float), u_prev)
         return self._last
 
     @last_qp.setter
@@ -133,18 +144,21 @@ class MpcNmol(ControllerBase):
         return res
 
     def _box(self, u_prev: float):
-        """(M, gamma, index) of the input rows not implied by the rate box, and the rate rows."""
+        """(rows of M as pairs, M, index, gamma) of the input rows not implied by the rate
+        box (eq. 54, the same test as ``ConstraintBuilder.build``) and the rate rows."""
         Nu = self.config.Nu
-        g_in = [u_prev - self.u_min] * Nu + [self.u_max - u_prev] * Nu
-        keep = tuple(i for i in range(2 * Nu) if self._box_l1[i] > g_in[i])
+        lo, hi = u_prev - self.u_min, self.u_max - u_prev
+        l1 = self._box_l1
+        keep = tuple(i for i in range(2 * Nu) if l1[i] > (lo if i < Nu else hi))
         rows = self._box_rows.get(keep)
         if rows is None:
             idx = np.concatenate([np.array(keep, dtype=np.intp), np.arange(2 * Nu, 4 * Nu)])
-            rows = self._box_rows[keep] = (np.ascontiguousarray(self.cons.M_box[idx]), idx)
-        gamma = np.array([g_in[i] for i in keep] + [self.du_max] * (2 * Nu))
-        return rows[0], gamma, rows[1]
+            M = np.ascontiguousarray(self.cons.M_box[idx])
+            rows = self._box_rows[keep] = (M.tolist(), M, idx)
+        gamma = [lo if i < Nu else hi for i in keep] + self._rate_gamma
+        return rows[0], rows[1], rows[2], gamma
 
-    def _fast(self, xhat: np.ndarray, ref: np.ndarray) -> QPResult | None:
+    def _fast(self, xhat: np.ndarray, ref: np.ndarray) -> StepResult | None:
         """The step's QP solved with the input and rate rows only, accepted when its
         minimiser satisfies every output row of eq. (55) (then it is the minimiser of
         the full QP: the relaxed QP is strictly convex and its solution is feasible
@@ -152,94 +166,129 @@ class MpcNmol(ControllerBase):
         did not converge or something is not finite; the caller then takes the full
         path (``build_qp``), which decides the step exactly as before.
 
-        Same maths as ``build_qp``: C Abar^l by doubling, one product with
-        [x^, B, c] gives Psi x^, the Markov parameters h and the offset terms;
-        Theta = S h with the fixed ramp matrix S (``prediction.ramp_matrix``)."""
+        Same maths as ``build_qp`` with fewer numpy calls (per-call overhead, not
+        flops, is the cost at this size): the linearisation (eq. 41-44), the load
+        terms and the 2x2 Hildreth (eq. 64-69) in Python floats; Theta and the
+        free response (eq. 50-51) from one banded solve (``BandPrediction``); E and
+        F (eq. 58) from one weighted product of its columns."""
+        band = self._band
+        if band is None:
+            return None
         cfg = self.config
-        Np, Nu, p = cfg.Np, cfg.Nu, self._p
-        Abar, c = self._Abar, self._c
-        linearise_fast(self._A, self._G, xhat, cfg.linearisation, Abar, c)
-        use_c = cfg.linearisation == "affine"
+        Nu = cfg.Nu
+        up = self.u_prev
+        x1, x2 = xhat.tolist()[:2]
+        G = self._G
+        j00, j01, j10, j11 = g_jacobian_rows(G, x1, x2)          # eq. (43)-(44)
+        a00, a01, a10, a11 = self._A2
+        band.set_block(a00 + j00, a01 + j01, a10 + j10, a11 + j11)
+        if self._affine:                                         # E4: c = g(x^) - dg/dx x^
+            g0, g1 = g_rows(G, x1, x2)
+            c = [g0 - (j00 * x1 + j01 * x2), g1 - (j10 * x1 + j11 * x2), 0.0, 0.0]
+        else:
+            c = [0.0, 0.0, 0.0, 0.0]
         if cfg.disturbance_ff:
             w = self._disturbance(xhat)
             if w is not None:
-                c = c + w
-            use_c = True
+                c = [ci + wi for ci, wi in zip(c, w.tolist())]
+        rz, rth = ref.tolist()
         v = None
         hook = self.disturbance
-        if hook is not None and hook.active:
-            cb = hook.bias_term()
+        if hook is not None and hook.active:      # the load estimate (disturbance.py)
+            cb, th = hook.fast_terms()
             if cb is not None:
-                c = (c if use_c else np.zeros(4)) + cb
-                use_c = True
-            v = hook.output_response(Abar, self._C)
-            ref = hook.reference(ref)
-        V = self._V
-        V[:, 0] = xhat
-        V[:, 2] = c if use_c else 0.0
-        W = output_powers(Abar, self._C, Np + 1) @ V             # (Np+1, p, 3)
-        h = W[:Np, :, 1]                                         # C Abar^l B
-        yf = W[1:, :, 0] + np.cumsum(h * self.u_prev + W[:Np, :, 2], axis=0)   # free response
+                c = [ci + bi for ci, bi in zip(c, cb)]
+                rth = th
+            if hook.use_forecast:
+                linearise_fast(self._A, G, xhat, cfg.linearisation, self._Abar, self._c)
+                v = hook.output_response(self._Abar, self._C)
+        r = [bi * up + ci for bi, ci in zip(self._Bl, c)]        # B u(k-1) + c every step
+        Xb = band.solve(xhat, r)
         if v is not None:
-            yf = yf + v.reshape(Np, p)
-        Tf = self._S @ h                                         # (Nu Np, p)
-        Tf = Tf.reshape(Nu, Np * p)                              # row j: column j of Theta
-        QT = Tf * self.qvec
-        E = 2.0 * (Tf @ QT.T + self._rI)                         # eq. (58)
-        F = 2.0 * (QT @ (yf - ref).reshape(Np * p))
-        if not math.isfinite(float(E.sum() + F.sum())):
+            for o, row in enumerate(band.rows):
+                Xb[band.nx + row::band.nx, Nu] += v[o::self._p]
+        Z = ((band.XT * self._qfull) @ Xb).tolist()              # [Theta | y_free]' Q [Theta | y_free | masks]
+        refs = (rz, rth)
+        rr = self.config.r
+        E = [[2.0 * (Z[j][k] + (rr if j == k else 0.0)) for k in range(Nu)] for j in range(Nu)]   # eq. (58)
+        F = [2.0 * (Zj[Nu] - sum(ro * Zj[Nu + 1 + o] for o, ro in enumerate(refs))) for Zj in Z[:Nu]]
+        if not math.isfinite(sum(map(sum, E)) + sum(F)):
             return None
-        M, gamma, idx = self._box(self.u_prev)
-        res = self._solve_box(E, F, M, gamma, idx)
-        if res is None or not res.converged or res.max_violation > FEAS_TOL:
-            return None
-        y = yf.reshape(Np * p) + res.u @ Tf                      # predicted outputs at the minimiser
-        y = y.reshape(Np, p)
-        if not ((y >= self._ylo).all() and (y <= self._yhi).all()):
-            return None
-        lam = self.lam_full
-        lam[:] = 0.0
-        lam[idx] = res.lam
-        self._last = (E, F, M, gamma, self.u_prev)
-        return res
-
-    def _solve_box(self, E, F, M, gamma, idx) -> QPResult | None:
-        """Hildreth on the box QP; E^-1 in closed form for Nu = 2, step (d) in floats."""
-        cfg = self.config
-        if cfg.qp_solver == "daqp":
-            return solve_exact(E, F, M, gamma)
-        if cfg.Nu == 2:
-            e00, e01, e10, e11 = E.ravel().tolist()
-            det = e00 * e11 - e01 * e10
-            if not (det > 0.0 and math.isfinite(det)):
-                return None
-            i00, i01, i10, i11 = e11 / det, -e01 / det, -e10 / det, e00 / det
-            f0, f1 = F.tolist()
-            eta0 = -(i00 * f0 + i01 * f1)
-            eta1 = -(i10 * f0 + i11 * f1)
-            for (m0, m1), g in zip(M.tolist(), gamma.tolist()):
-                if not (m0 * eta0 + m1 * eta1 <= g + _UNC_TOL):
-                    break
-            else:                                                # step (d)
-                return QPResult(np.array([eta0, eta1]), np.zeros(len(gamma)), 0, True, 0.0, 0,
-                                "unconstrained")
-            Ml, gl = M.tolist(), gamma.tolist()
-            u0, u1, lam, it, conv, viol = hildreth2(
-                (i00, i01, i10, i11), (eta0, eta1), Ml, gl, self.lam_full[idx].tolist(),
-                cfg.hildreth_max_iter, cfg.hildreth_tol, cfg.hildreth_polish)
-            lam_a = np.array(lam)
-            return QPResult(np.array([u0, u1]), lam_a, it, conv, viol,
-                            sum(1 for x in lam if x > 0.0), "optimal" if conv else "max-iter")
+        Ml, M, idx, gamma = self._box(up)
+        lam0 = self.lam_full[idx].tolist()
+        if Nu == 2 and cfg.qp_solver == "hildreth":
+            sol = self._solve_box2(E, F, Ml, gamma, lam0)
         else:
-            Einv = np.linalg.inv(E)
-        return hildreth(E, F, M, gamma, self.lam_full[idx], cfg.hildreth_max_iter, cfg.hildreth_tol,
-                        Einv=Einv, polish=cfg.hildreth_polish)
+            sol = self._solve_box_n(E, F, M, gamma, lam0)
+        if sol is None:
+            return None
+        du, lam, it, viol, status, active = sol
+        if not (viol <= FEAS_TOL and math.isfinite(sum(du))):
+            return None
+        # predicted outputs at the minimiser: the output rows of eq. (55) must hold
+        y = np.array(du + [1.0]) @ band.XT
+        for row, lo, hi in self._fast_bounds:
+            t = y[row::band.nx]
+            if not (_max(t) <= hi and _min(t) >= lo):
+                return None
+        lf = self.lam_full
+        lf.fill(0.0)
+        if lam is not None:
+            lf[idx] = lam
+        self._last = (E, F, M, gamma, up)
+        delta = self._apply(du[0])
+        self.u_prev = delta
+        self.x_prev = xhat
+        return delta, it, active, viol, status, du
+
+    def _solve_box2(self, E, F, M, gamma, lam0):
+        """(du, lambda, sweeps, violation, status, active rows) of the box QP for Nu = 2 (hildreth2, E^-1
+        in closed form, step (d) in floats), or None (E not positive definite)."""
+        cfg = self.config
+        (e00, e01), (e10, e11) = E
+        det = e00 * e11 - e01 * e10
+        if not (det > 0.0 and math.isfinite(det)):
+            return None
+        i00, i01, i10, i11 = e11 / det, -e01 / det, -e10 / det, e00 / det
+        f0, f1 = F
+        eta0 = -(i00 * f0 + i01 * f1)
+        eta1 = -(i10 * f0 + i11 * f1)
+        for (m0, m1), g in zip(M, gamma):
+            if not (m0 * eta0 + m1 * eta1 <= g + _UNC_TOL):
+                break
+        else:                                                    # step (d)
+            return [eta0, eta1], None, 0, 0.0, "unconstrained", 0
+        u0, u1, lam, it, conv, viol = hildreth2(
+            (i00, i01, i10, i11), (eta0, eta1), M, gamma, lam0,
+            cfg.hildreth_max_iter, cfg.hildreth_tol, cfg.hildreth_polish)
+        if not conv:
+            return None
+        return [u0, u1], lam, it, viol, "optimal", sum(1 for li in lam if li > 0.0)
+
+    def _solve_box_n(self, E, F, M, gamma, lam0):
+        """The same for Nu != 2: ``hildreth`` (or DAQP) on numpy arrays."""
+        cfg = self.config
+        E, F, g = np.array(E), np.array(F), np.array(gamma)
+        if cfg.qp_solver == "daqp":
+            res = solve_exact(E, F, M, g)
+        else:
+            try:
+                Einv = np.linalg.inv(E)
+            except np.linalg.LinAlgError:
+                return None
+            res = hildreth(E, F, M, g, np.array(lam0), cfg.hildreth_max_iter, cfg.hildreth_tol,
+                           Einv=Einv, polish=cfg.hildreth_polish)
+        if not res.converged:
+            return None
+        return res.u.tolist(), res.lam.tolist(), res.iterations, res.max_violation, res.status, res.active
 
     def _step(self, x: np.ndarray, ref: np.ndarray, t0: int) -> StepResult:
         if not self.reference:
-            res = self._fast(x, ref)
-            if res is not None:
-                return self._finish(x, res, 0.0, t0)
+            out = self._fast(x, ref)
+            if out is not None:
+                delta, it, active, viol, status, du = out
+                return StepResult(delta, it, True, active, viol, None,
+                                  (time.perf_counter_ns() - t0) / 1e3, status, np.array(du))
         qp, cons, _pred, _free = self.build_qp(x, ref)
         self.last_qp = qp
         if not (np.all(np.isfinite(qp.E)) and np.all(np.isfinite(qp.F))

@@ -12,13 +12,16 @@ to the constant per-step term c (the affine term of the Taylor form, E4, plus
 an optional disturbance feed-forward, eq. 46/E7; zero in the printed form).
 
 The powers C Abar^l are built by doubling (log2 Np batched matrix products)
-rather than a Python loop of Np products.  Pure numpy.
+rather than a Python loop of Np products.  ``BandPrediction`` (the controller's
+per-step path) gets the same Theta and free response from one banded
+triangular solve (LAPACK dtbtrs).  Pure numpy/scipy.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dtbtrs
 
 
 @dataclass(frozen=True)
@@ -126,3 +129,97 @@ def simulate_linear(Abar: np.ndarray, B: np.ndarray, C: np.ndarray, x0: np.ndarr
         x = Abar @ x + B * u + cc
         out.append(C @ x)
     return np.concatenate(out)
+
+
+class BandPrediction:
+    """Theta and the free response of eq. (50)-(51) from one banded triangular solve
+    (the per-step hot path of ``MpcNmol``; ``prediction_matrices`` is the reference).
+
+    The stacked states X = [x(0); x(1); ...; x(Np)] of x(i+1) = Abar x(i) + r(i)
+    solve T X = R with T = I - (shift (x) Abar): unit lower block-bidiagonal, band
+    width 2 nx - 1.  Forward substitution on T is the recursion itself, so one
+    LAPACK call (dtbtrs) gives, column by column of R,
+
+    * column j < Nu: column j of Theta (eq. 51) as state responses, x(0) = 0 and
+      r(i) = B s_j(i), s_j(i) = clip(i - j b + 1, 0, b) the blocked ramp of
+      eq. (49) (b = move block: the input change after step i of decision j);
+    * column Nu: the free response, x(0) = x^ and r(i) = B u(k-1) + c.
+
+    No powers of Abar, no Markov parameters, no ramp matrix; C Abar^l x and
+    the ramp sums appear only as what the recursion produces.  The output rows
+    are picked by C, which must select state rows (``selection``).
+
+    Buffers are kept (a step writes only what changes): the band storage ``ab``
+    of T, where ``set_block`` rewrites the top-left 2x2 of Abar (the only part
+    the linearisation changes, eq. 43: g acts on w, q through w, q), and ``Xb``
+    = [R | output masks], overwritten in place by the solve.
+    """
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int, Nu: int, block: int = 1):
+        nx = A.shape[0]
+        self.nx, self.Np, self.Nu = nx, int(Np), int(Nu)
+        self.rows = self.selection(C)
+        if self.rows is None:
+            raise ValueError("BandPrediction needs C to select state rows")
+        n = nx * (Np + 1)
+        self.n = n
+        # lower band storage: ab[i - j, j] = T[i, j]; the diagonal (1) is implied (diag='U')
+        self.ab = np.zeros((2 * nx, n), order="F")
+        self.ab[0] = 1.0
+        abv = self.ab[:, :nx * Np].reshape(2 * nx, Np, nx)   # view: abv[nx + r - s, l, s] = T[nx(l+1) + r, nx l + s]
+        for r in range(nx):
+            for s in range(nx):
+                abv[nx + r - s, :, s] = -A[r, s]
+        self._blk = (abv[nx, :, 0], abv[nx - 1, :, 1], abv[nx + 1, :, 0], abv[nx, :, 1])
+        # right-hand sides of the Theta columns (fixed: B does not depend on x^)
+        i = np.arange(Np)
+        self.R0 = np.zeros((n, Nu), order="F")
+        for j in range(Nu):
+            s = np.clip(i - j * block + 1, 0, block).astype(float)
+            self.R0[nx:, j] = (s[:, None] * np.asarray(B, float)[None, :]).reshape(-1)
+        p = len(self.rows)
+        # Xb = [Theta columns | free | one mask column per output]; the masks sum the
+        # weighted responses per output (the reference's share of F, eq. 58)
+        self.Xb = np.zeros((n, Nu + 1 + p), order="F")
+        for o, r in enumerate(self.rows):
+            self.Xb[nx + r::nx, Nu + 1 + o] = 1.0
+        self.X = self.Xb[:, :Nu + 1]                  # F-contiguous: solved in place
+        self._X_addr = self.X.ctypes.data
+        self.XT = self.Xb.T[:Nu + 1]                  # (Nu + 1, n) rows: Theta_0.., free
+        self.x0 = self.Xb[:nx, Nu]
+        self.forcing = self.Xb[nx:, Nu].reshape(Np, nx)
+
+    @staticmethod
+    def selection(C: np.ndarray):
+        """The state rows C picks (C = rows of the identity), else None."""
+        C = np.asarray(C, float)
+        rows = []
+        for row in C:
+            nz = np.flatnonzero(row)
+            if len(nz) != 1 or row[nz[0]] != 1.0:
+                return None
+            rows.append(int(nz[0]))
+        return tuple(rows)
+
+    def set_block(self, a00: float, a01: float, a10: float, a11: float) -> None:
+        """Abar[:2, :2] = [[a00, a01], [a10, a11]] in every block of T (the rest of Abar is A)."""
+        b00, b01, b10, b11 = self._blk
+        b00.fill(-a00)
+        b01.fill(-a01)
+        b10.fill(-a10)
+        b11.fill(-a11)
+
+    def solve(self, x0, forcing) -> np.ndarray:
+        """Fill R (x(0) = ``x0``, r(i) = ``forcing`` for every i) and solve in place;
+        returns Xb (the state responses, then the masks)."""
+        Xb = self.Xb
+        Xb[:, :self.Nu] = self.R0
+        self.x0[:] = x0
+        self.forcing[:] = forcing
+        out, info = dtbtrs(self.ab, self.X, uplo="L", diag="U", overwrite_b=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dtbtrs info {info}")
+        if out.ctypes.data != self._X_addr:     # f2py copied after all: keep Xb the result
+            self.X[:] = out
+        return Xb
+
