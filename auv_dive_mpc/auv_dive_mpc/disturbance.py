@@ -126,6 +126,7 @@ class DisturbanceHook:
         self.d = None
         self.target = SteadyTarget(base_model)
         self._Dp = np.asarray(pmodel.D, float).tolist()
+        self._ib = load.bias_slice.start              # b^ = d[ib], d[ib + 1]
         if self.use_forecast:
             Tp = pmodel.Ts
             lp = load.resampled(Tp)
@@ -156,8 +157,9 @@ class DisturbanceHook:
         pitch of ``reference`` in Python floats, for the controller's per-step path."""
         if not self.use_bias:
             return None, None
-        sl = self.load.bias_slice
-        b0, b1 = self.d[sl].tolist()
+        d = self.d.tolist()
+        i = self._ib
+        b0, b1 = d[i], d[i + 1]
         cb = [r0 * b0 + r1 * b1 for r0, r1 in self._Dp]
         t = self.target
         eps = t.n0 * (t.d00 * b0 + t.d01 * b1) + t.n1 * (t.d10 * b0 + t.d11 * b1)

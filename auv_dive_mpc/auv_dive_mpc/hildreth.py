@@ -248,24 +248,30 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
     i00, i01, i10, i11 = Einv
     e0, e1 = eta
     m = len(M)
-    P = [(i00 * a + i01 * b, i10 * a + i11 * b) for a, b in M]      # columns of E^-1 M'
-    lam = [x if x > 0.0 and math.isfinite(x) else 0.0 for x in lam0]
-    u0, u1 = e0, e1
+    P = []                                                          # columns of E^-1 M'
     rows = []
+    lam = []
+    u0, u1 = e0, e1
     for i in range(m):
         a, b = M[i]
-        p0, p1 = P[i]
+        p0 = i00 * a + i01 * b
+        p1 = i10 * a + i11 * b
+        P.append((p0, p1))
         hii = a * p0 + b * p1                                       # h_ii of eq. (66)
         if hii > ZERO_ROW:                                          # empty rows never divide (E11)
             rows.append((i, a, b, gamma[i], p0, p1, hii))
-        li = lam[i]
-        if li != 0.0:
+        li = lam0[i]
+        if li > 0.0 and math.isfinite(li):
+            lam.append(li)
             u0 -= p0 * li
             u1 -= p1 * li
+        else:
+            lam.append(0.0)
     tol2 = tol * tol
     last = None
     tried = set()
     converged = False
+    polished = False
     it = 0
     for it in range(1, max_iter + 1):
         dsq = 0.0
@@ -280,7 +286,7 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
                 u0 -= p0 * d
                 u1 -= p1 * d
                 lam[i] = new
-            dsq += d * d
+                dsq += d * d
             nsq += new * new
         if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
             converged = True
@@ -288,24 +294,25 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
         if not math.isfinite(nsq):
             break
         if polish:
-            support = tuple(i for i in range(m) if lam[i] > 0.0)
+            support = tuple([i for i in range(m) if lam[i] > 0.0])
             if support and support == last and support not in tried:
                 tried.add(support)
                 pl = _polish2(eta, P, M, gamma, support, polish_feas_tol)
                 if pl is not None:
                     lam = pl
-                    converged = True
+                    converged = polished = True
                     break
             last = support
-    if not all(math.isfinite(x) for x in lam):
+    if not all(map(math.isfinite, lam)):
         lam = [0.0] * m
         converged = False
-    # eq. (69) afresh from the final multipliers (not the running iterate)
-    u0, u1 = e0, e1
-    for (p0, p1), li in zip(P, lam):
-        if li != 0.0:
-            u0 -= p0 * li
-            u1 -= p1 * li
+        polished = True
+    if polished:            # eq. (69) afresh from the new multipliers
+        u0, u1 = e0, e1
+        for (p0, p1), li in zip(P, lam):
+            if li != 0.0:
+                u0 -= p0 * li
+                u1 -= p1 * li
     viol = 0.0
     for (a, b), g in zip(M, gamma):
         v = a * u0 + b * u1 - g
@@ -318,47 +325,56 @@ def _polish2(eta, P, M, gamma, support, feas_tol):
     """``_polish`` in floats for 2 variables (support of 1 or 2 rows in closed form);
     the entries of H = M P and K = gamma - M eta it needs are formed here."""
     e0, e1 = eta
-
-    def h(i, j):
-        return M[i][0] * P[j][0] + M[i][1] * P[j][1]
-
-    def k(i):
-        return gamma[i] - (M[i][0] * e0 + M[i][1] * e1)
-
     if len(support) > 2:        # > 2 rows on 2 variables: dependent; the numpy path decides
-        m = len(M)
-        H = np.array([[h(i, j) for j in range(m)] for i in range(m)])
-        K = np.array([k(i) for i in range(m)])
-        lam = _polish(H, K, np.array(eta), np.array(P).T, np.array(M), np.array(gamma), support, feas_tol)
+        Mn, Pn = np.array(M), np.array(P)
+        H = Mn @ Pn.T
+        K = np.array(gamma) - Mn @ np.array(eta)
+        lam = _polish(H, K, np.array(eta), Pn.T, Mn, np.array(gamma), support, feas_tol)
         return None if lam is None else lam.tolist()
     if len(support) == 1:
         a = support[0]
-        hh = h(a, a)
+        ma0, ma1 = M[a]
+        pa0, pa1 = P[a]
+        hh = ma0 * pa0 + ma1 * pa1
         if hh == 0.0:
             return None
-        ka = k(a)
-        lamA = [-ka / hh]
-        res = abs(hh * lamA[0] + ka)
-        nK = abs(ka)
+        ka = gamma[a] - (ma0 * e0 + ma1 * e1)
+        la = -ka / hh
+        if not math.isfinite(la) or la < 0.0:
+            return None
+        if abs(hh * la + ka) > 1e-9 * (1.0 + abs(ka)):
+            return None
+        u0 = e0 - pa0 * la
+        u1 = e1 - pa1 * la
+        lamA = (la,)
     else:
         a, b = support
-        h00, h01, h10, h11 = h(a, a), h(a, b), h(b, a), h(b, b)
+        ma0, ma1 = M[a]
+        mb0, mb1 = M[b]
+        pa0, pa1 = P[a]
+        pb0, pb1 = P[b]
+        h00 = ma0 * pa0 + ma1 * pa1
+        h01 = ma0 * pb0 + ma1 * pb1
+        h10 = mb0 * pa0 + mb1 * pa1
+        h11 = mb0 * pb0 + mb1 * pb1
         det = h00 * h11 - h01 * h10
         if det == 0.0:
             return None
-        ka, kb = -k(a), -k(b)
-        lamA = [(h11 * ka - h01 * kb) / det, (h00 * kb - h10 * ka) / det]
-        res = math.hypot(h00 * lamA[0] + h01 * lamA[1] - ka, h10 * lamA[0] + h11 * lamA[1] - kb)
-        nK = math.hypot(ka, kb)
-    if not all(math.isfinite(x) for x in lamA) or min(lamA) < 0.0:
-        return None
-    if res > 1e-9 * (1.0 + nK):
-        return None
-    u0 = e0 - sum(P[i][0] * l for i, l in zip(support, lamA))
-    u1 = e1 - sum(P[i][1] * l for i, l in zip(support, lamA))
-    if max(a_ * u0 + b_ * u1 - g for (a_, b_), g in zip(M, gamma)) > feas_tol:
-        return None
+        ka = -(gamma[a] - (ma0 * e0 + ma1 * e1))
+        kb = -(gamma[b] - (mb0 * e0 + mb1 * e1))
+        la = (h11 * ka - h01 * kb) / det
+        lb = (h00 * kb - h10 * ka) / det
+        if not (math.isfinite(la) and math.isfinite(lb)) or la < 0.0 or lb < 0.0:
+            return None
+        if math.hypot(h00 * la + h01 * lb - ka, h10 * la + h11 * lb - kb) > 1e-9 * (1.0 + math.hypot(ka, kb)):
+            return None
+        u0 = e0 - (pa0 * la + pb0 * lb)
+        u1 = e1 - (pa1 * la + pb1 * lb)
+        lamA = (la, lb)
+    for (m0, m1), g in zip(M, gamma):
+        if m0 * u0 + m1 * u1 - g > feas_tol:
+            return None
     lam = [0.0] * len(M)
-    for i, l in zip(support, lamA):
-        lam[i] = l
+    for i, li in zip(support, lamA):
+        lam[i] = li
     return lam

@@ -80,9 +80,13 @@ class MpcNmol(ControllerBase):
             self._qfull = np.zeros(band.n)
             for o, row in enumerate(band.rows):
                 self._qfull[nx + row::nx] = self.qvec[o::p]
-            # (first state row of the output, y_min, y_max) per bounded output (eq. 55)
-            self._fast_bounds = [(nx + band.rows[o], ymin, ymax) for (o, ymin, ymax) in self.output_bounds]
+            # (XT's columns of the output, y_min, y_max) per bounded output (eq. 55)
+            self._fast_bounds = [(band.XT[:, nx + band.rows[o]::nx], ymin, ymax)
+                                 for (o, ymin, ymax) in self.output_bounds]
+            self._w = np.ones(Nu + 1)
         self._A2 = self._A[:2, :2].ravel().tolist()
+        self._Gl = self._G.tolist()
+        self._theta_rows = [0] + list(range(2, Nu + 1))          # Theta_j's row in BandPrediction.XT
         self._Bl = self._B.tolist()
         self._affine = config.linearisation == "affine"
         self._box_l1 = self.cons.box_l1.tolist()
@@ -177,8 +181,9 @@ class MpcNmol(ControllerBase):
         cfg = self.config
         Nu = cfg.Nu
         up = self.u_prev
-        x1, x2 = xhat.tolist()[:2]
-        G = self._G
+        xl = xhat.tolist()
+        x1, x2 = xl[0], xl[1]
+        G = self._Gl
         j00, j01, j10, j11 = g_jacobian_rows(G, x1, x2)          # eq. (43)-(44)
         a00, a01, a10, a11 = self._A2
         band.set_block(a00 + j00, a01 + j01, a10 + j10, a11 + j11)
@@ -203,17 +208,26 @@ class MpcNmol(ControllerBase):
                 linearise_fast(self._A, G, xhat, cfg.linearisation, self._Abar, self._c)
                 v = hook.output_response(self._Abar, self._C)
         r = [bi * up + ci for bi, ci in zip(self._Bl, c)]        # B u(k-1) + c every step
-        Xb = band.solve(xhat, r)
+        Xb = band.solve(xl, r)
         if v is not None:
             for o, row in enumerate(band.rows):
-                Xb[band.nx + row::band.nx, Nu] += v[o::self._p]
-        Z = ((band.XT * self._qfull) @ Xb).tolist()              # [Theta | y_free]' Q [Theta | y_free | masks]
-        refs = (rz, rth)
-        rr = self.config.r
-        E = [[2.0 * (Z[j][k] + (rr if j == k else 0.0)) for k in range(Nu)] for j in range(Nu)]   # eq. (58)
-        F = [2.0 * (Zj[Nu] - sum(ro * Zj[Nu + 1 + o] for o, ro in enumerate(refs))) for Zj in Z[:Nu]]
-        if not math.isfinite(sum(map(sum, E)) + sum(F)):
-            return None
+                Xb[band.nx + row::band.nx, 1] += v[o::self._p]
+        # rows [Theta_0, y_free, Theta_1..]' Q [Theta_0, y_free, Theta_1.. | output masks]
+        Z = ((band.XT * self._qfull) @ Xb).tolist()
+        rr = cfg.r
+        if Nu == 2 and self._p == 2:                             # eq. (58) written out
+            Z0, Z1, Z2 = Z
+            E = [[2.0 * (Z0[0] + rr), 2.0 * Z0[2]], [2.0 * Z2[0], 2.0 * (Z2[2] + rr)]]
+            F = [2.0 * (Z0[1] - (rz * Z0[3] + rth * Z0[4])), 2.0 * (Z2[1] - (rz * Z2[3] + rth * Z2[4]))]
+            if not math.isfinite(E[0][0] + E[0][1] + E[1][0] + E[1][1] + F[0] + F[1]):
+                return None
+        else:
+            refs = (rz, rth)
+            ti = self._theta_rows
+            E = [[2.0 * (Z[j][k] + (rr if j == k else 0.0)) for k in ti] for j in ti]
+            F = [2.0 * (Z[j][1] - sum(ro * Z[j][Nu + 1 + o] for o, ro in enumerate(refs))) for j in ti]
+            if not math.isfinite(sum(map(sum, E)) + sum(F)):
+                return None
         Ml, M, idx, gamma = self._box(up)
         lam0 = self.lam_full[idx].tolist()
         if Nu == 2 and cfg.qp_solver == "hildreth":
@@ -226,9 +240,12 @@ class MpcNmol(ControllerBase):
         if not (viol <= FEAS_TOL and math.isfinite(sum(du))):
             return None
         # predicted outputs at the minimiser: the output rows of eq. (55) must hold
-        y = np.array(du + [1.0]) @ band.XT
-        for row, lo, hi in self._fast_bounds:
-            t = y[row::band.nx]
+        w = self._w                                              # rows of XT: Theta_0, free, Theta_1..
+        w[0] = du[0]
+        for j in range(1, Nu):
+            w[1 + j] = du[j]
+        for XTo, lo, hi in self._fast_bounds:
+            t = w @ XTo                                          # y_o(k+1..k+Np) at the minimiser
             if not (_max(t) <= hi and _min(t) >= lo):
                 return None
         lf = self.lam_full

@@ -18,6 +18,7 @@ triangular solve (LAPACK dtbtrs).  Pure numpy/scipy.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,58 +137,78 @@ class BandPrediction:
     (the per-step hot path of ``MpcNmol``; ``prediction_matrices`` is the reference).
 
     The stacked states X = [x(0); x(1); ...; x(Np)] of x(i+1) = Abar x(i) + r(i)
-    solve T X = R with T = I - (shift (x) Abar): unit lower block-bidiagonal, band
-    width 2 nx - 1.  Forward substitution on T is the recursion itself, so one
-    LAPACK call (dtbtrs) gives, column by column of R,
+    solve T X = R with T = I - (shift (x) Abar): unit lower block-bidiagonal.
+    Forward substitution on T is the recursion itself, so one LAPACK call
+    (dtbtrs) gives, column by column of R,
 
-    * column j < Nu: column j of Theta (eq. 51) as state responses, x(0) = 0 and
-      r(i) = B s_j(i), s_j(i) = clip(i - j b + 1, 0, b) the blocked ramp of
-      eq. (49) (b = move block: the input change after step i of decision j);
-    * column Nu: the free response, x(0) = x^ and r(i) = B u(k-1) + c.
+    * column 0: column 0 of Theta (eq. 51) as state responses, x(0) = 0 and
+      r(i) = B s_0(i), s_0(i) = min(i + 1, b) the blocked ramp of eq. (49)
+      (b = move block: the input change after step i of the first decision);
+    * column 1: the free response, x(0) = x^ and r(i) = B u(k-1) + c.
 
-    No powers of Abar, no Markov parameters, no ramp matrix; C Abar^l x and
-    the ramp sums appear only as what the recursion produces.  The output rows
-    are picked by C, which must select state rows (``selection``).
+    Decision j ramps over steps j b .. (j+1) b - 1, s_j(i) = s_0(i - j b): the
+    model is time-invariant over the horizon, so column j of Theta is column 0
+    delayed by j b steps (a copy, no solve).  No powers of Abar, no Markov
+    parameters, no ramp matrix.  The output rows are picked by C, which must
+    select state rows (``selection``).
 
-    Buffers are kept (a step writes only what changes): the band storage ``ab``
-    of T, where ``set_block`` rewrites the top-left 2x2 of Abar (the only part
-    the linearisation changes, eq. 43: g acts on w, q through w, q), and ``Xb``
-    = [R | output masks], overwritten in place by the solve.
+    The states are reordered inside (``order``) to narrow the band: T's lower
+    band width is nx + max(pos(r) - pos(s)) over the nonzeros Abar[r, s]
+    (5 instead of 7 for the AUV: z feeds only itself).  Buffers are kept (a
+    step writes only what changes): the band storage ``ab`` of T, where
+    ``set_block`` rewrites Abar[:2, :2] (the only part the linearisation
+    changes, eq. 43: g acts on w, q through w, q), and ``Xb`` = [Theta_0 |
+    free | Theta_1 .. Theta_{Nu-1} | output masks], the first two columns
+    solved in place.
     """
 
     def __init__(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int, Nu: int, block: int = 1):
+        A = np.asarray(A, float)
         nx = A.shape[0]
-        self.nx, self.Np, self.Nu = nx, int(Np), int(Nu)
-        self.rows = self.selection(C)
-        if self.rows is None:
+        self.nx, self.Np, self.Nu, self.block = nx, int(Np), int(Nu), int(block)
+        sel = self.selection(C)
+        if sel is None:
             raise ValueError("BandPrediction needs C to select state rows")
+        # pattern of Abar: A plus the full 2x2 block the linearisation writes
+        nz = A != 0.0
+        nz[:2, :2] = True
+        nz |= np.eye(nx, dtype=bool)
+        self.order = order = min(itertools.permutations(range(nx)),
+                                 key=lambda o: max(o.index(r) - o.index(s) for r, s in zip(*np.nonzero(nz))))
+        pos = [order.index(k) for k in range(nx)]          # internal position of state k
+        self.pos = pos
+        self.rows = tuple(pos[r] for r in sel)              # internal rows of the outputs
+        kd = nx + max(pos[r] - pos[s] for r, s in zip(*np.nonzero(nz)))
         n = nx * (Np + 1)
         self.n = n
-        # lower band storage: ab[i - j, j] = T[i, j]; the diagonal (1) is implied (diag='U')
-        self.ab = np.zeros((2 * nx, n), order="F")
+        # lower band storage: ab[i - j, j] = T[i, j]; the unit diagonal is implied (diag='U')
+        self.ab = np.zeros((kd + 1, n), order="F")
         self.ab[0] = 1.0
-        abv = self.ab[:, :nx * Np].reshape(2 * nx, Np, nx)   # view: abv[nx + r - s, l, s] = T[nx(l+1) + r, nx l + s]
+        self._blk = []
         for r in range(nx):
             for s in range(nx):
-                abv[nx + r - s, :, s] = -A[r, s]
-        self._blk = (abv[nx, :, 0], abv[nx - 1, :, 1], abv[nx + 1, :, 0], abv[nx, :, 1])
-        # right-hand sides of the Theta columns (fixed: B does not depend on x^)
-        i = np.arange(Np)
-        self.R0 = np.zeros((n, Nu), order="F")
-        for j in range(Nu):
-            s = np.clip(i - j * block + 1, 0, block).astype(float)
-            self.R0[nx:, j] = (s[:, None] * np.asarray(B, float)[None, :]).reshape(-1)
+                if A[r, s] != 0.0 or (r < 2 and s < 2):
+                    # T[nx(l+1) + pos r, nx l + pos s] = -Abar[r, s] for every block l
+                    view = self.ab[nx + pos[r] - pos[s], pos[s]:nx * Np:nx]
+                    view[:] = -A[r, s]
+                    if r < 2 and s < 2:
+                        self._blk.append(view)
+        Bi = np.asarray(B, float)[list(order)]
+        s0 = np.minimum(np.arange(Np) + 1, block).astype(float)
+        self.R0 = np.zeros(n)
+        self.R0[nx:] = (s0[:, None] * Bi[None, :]).reshape(-1)
         p = len(self.rows)
-        # Xb = [Theta columns | free | one mask column per output]; the masks sum the
-        # weighted responses per output (the reference's share of F, eq. 58)
         self.Xb = np.zeros((n, Nu + 1 + p), order="F")
         for o, r in enumerate(self.rows):
             self.Xb[nx + r::nx, Nu + 1 + o] = 1.0
-        self.X = self.Xb[:, :Nu + 1]                  # F-contiguous: solved in place
-        self._X_addr = self.X.ctypes.data
-        self.XT = self.Xb.T[:Nu + 1]                  # (Nu + 1, n) rows: Theta_0.., free
-        self.x0 = self.Xb[:nx, Nu]
-        self.forcing = self.Xb[nx:, Nu].reshape(Np, nx)
+        self.X = self.Xb[:, :2]                       # F-contiguous: solved in place
+        self.XT = self.Xb.T[:Nu + 1]                  # rows: Theta_0, free, Theta_1, ..
+        self.theta0 = self.Xb[:, 0]
+        self.x0 = self.Xb[:nx, 1]
+        self.forcing = self.Xb[nx:, 1].reshape(Np, nx)
+        # column 1 + j (j >= 1) = column 0 delayed by j b steps (top rows stay 0)
+        self._shifts = [(self.Xb[nx * j * block:, 1 + j], self.Xb[:n - nx * j * block, 0])
+                        for j in range(1, Nu)]
 
     @staticmethod
     def selection(C: np.ndarray):
@@ -209,17 +230,18 @@ class BandPrediction:
         b10.fill(-a10)
         b11.fill(-a11)
 
-    def solve(self, x0, forcing) -> np.ndarray:
-        """Fill R (x(0) = ``x0``, r(i) = ``forcing`` for every i) and solve in place;
-        returns Xb (the state responses, then the masks)."""
-        Xb = self.Xb
-        Xb[:, :self.Nu] = self.R0
-        self.x0[:] = x0
-        self.forcing[:] = forcing
+    def solve(self, x0: list, forcing: list) -> np.ndarray:
+        """Fill R (x(0) = ``x0``, r(i) = ``forcing`` for every i, both in the model's state
+        order) and solve; returns Xb (state responses in ``order``, then the masks)."""
+        o = self.order
+        self.theta0[:] = self.R0
+        self.x0[:] = [x0[k] for k in o]
+        self.forcing[:] = [forcing[k] for k in o]
         out, info = dtbtrs(self.ab, self.X, uplo="L", diag="U", overwrite_b=1)
         if info != 0:
             raise np.linalg.LinAlgError(f"dtbtrs info {info}")
-        if out.ctypes.data != self._X_addr:     # f2py copied after all: keep Xb the result
+        if out is not self.X:                   # f2py copied after all: keep Xb the result
             self.X[:] = out
-        return Xb
-
+        for dst, src in self._shifts:
+            dst[:] = src
+        return self.Xb
