@@ -116,3 +116,76 @@ def test_closed_loop_equals_reference(case, monkeypatch):
     assert TUNINGS["default"].qp_solver == "hildreth"
     assert np.max(np.abs(fast.delta_cmd - full.delta_cmd)) <= TOL
     assert np.max(np.abs(fast.x - full.x)) <= TOL
+
+
+@pytest.mark.parametrize("Np,Nu,block", [(60, 2, 15), (30, 2, 1), (37, 4, 3), (5, 5, 1)])
+def test_band_prediction_equals_prediction_matrices(Np, Nu, block):
+    from auv_dive_mpc.prediction import BandPrediction
+
+    m = get_model("remus").resampled(0.1)
+    x = np.array([0.3, -0.1, 2.0, 0.2])
+    Abar, c = linearise(m, x, "affine")
+    pr = prediction_matrices(Abar, m.B, m.C, Np, Nu, c, block)
+    bp = BandPrediction(m.A, m.B, m.C, Np, Nu, block)
+    bp.set_block(*Abar[:2, :2].ravel())
+    up = 0.05
+    Xb = bp.solve(x.tolist(), (m.B * up + c).tolist())
+    o = bp.order
+    Xs = Xb[bp.nx:, :Nu + 1].reshape(Np, bp.nx, Nu + 1)[:, [o.index(r) for r in (2, 3)], :]   # (Np, 2, .)
+    free = pr.Psi @ x + pr.Gamma * up + pr.offset
+    assert np.max(np.abs(Xs[:, :, 1].reshape(-1) - free)) <= 1e-12 * np.max(np.abs(free))
+    cols = [0] + list(range(2, Nu + 1))
+    for j, col in enumerate(cols):
+        assert np.max(np.abs(Xs[:, :, col].reshape(-1) - pr.Theta[:, j])) <= 1e-12 * np.max(np.abs(pr.Theta))
+
+
+@pytest.mark.parametrize("case,duration", [(1, 2.5), (2, 2.5)])
+def test_fast_equals_reference_on_recorded_states_quick(case, duration):
+    # case 1: the dive start (rate limit binding); case 2: waves; >= 200 states each
+    fast, full, taken, log = _replay(Scenario(case=case, duration=duration))
+    assert len(fast) >= 200
+    assert np.max(np.abs(fast - full)) <= TOL
+    assert taken > 0.9 * len(fast)
+    # constraints active on many of those steps (the box QP is not the unconstrained optimum)
+    sc = Scenario(case=case, duration=duration)
+    c = build_controller(sc)[0]
+    ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
+    active = 0
+    for k in range(len(log.t)):
+        c.set_past(float(log.delta_cmd[k - 1]) if k else 0.0, np.array(log.xhat[k - 1]) if k else None)
+        c.set_disturbance(log.dist[k])
+        active += c.step(log.xhat[k], ref).active_constraints > 0
+    assert active > 0.3 * len(log.t)
+
+
+def test_fast_steps_solve_the_full_qp_clarabel():
+    # independent solver: the full QP of eq. (57) (all rows of eq. 53-55, no reductions) by
+    # Clarabel through cvxpy, against the fast path's first move
+    cp = pytest.importorskip("cvxpy")
+    sc = Scenario(case=1, duration=1.5)
+    from auv_dive_sim.runner import simulate
+
+    log = simulate(sc)
+    ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
+    fast = build_controller(sc)[0]
+    full = build_controller(sc)[0]
+    full.reference = True
+    n_active = 0
+    for k in range(0, len(log.t), 5):
+        for c in (fast, full):
+            c.set_past(float(log.delta_cmd[k - 1]) if k else 0.0, np.array(log.xhat[k - 1]) if k else None)
+            c.set_disturbance(log.dist[k])
+        qp, _cons, pred, free = full.build_qp(log.xhat[k], ref)
+        M, gamma = full.cons.full(pred.Theta, free, full.u_prev)
+        r = fast.step(log.xhat[k], ref)
+        u = cp.Variable(qp.E.shape[0])
+        s = np.max(np.abs(qp.E))            # scaling leaves the minimiser unchanged
+        keep = np.abs(M).sum(axis=1) > 0    # rows 0 <= gamma (theta(k+1), E11) say nothing about u
+        assert np.all(gamma[~keep] >= 0)
+        prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(u, cp.psd_wrap(qp.E / s)) + (qp.F / s) @ u),
+                          [M[keep] @ u <= gamma[keep]])
+        prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+        assert prob.status == "optimal"
+        assert np.max(np.abs(r.du - u.value)) <= 1e-7 * max(1.0, np.max(np.abs(u.value)))
+        n_active += r.active_constraints > 0
+    assert n_active >= 10
