@@ -12,13 +12,17 @@ to the constant per-step term c (the affine term of the Taylor form, E4, plus
 an optional disturbance feed-forward, eq. 46/E7; zero in the printed form).
 
 The powers C Abar^l are built by doubling (log2 Np batched matrix products)
-rather than a Python loop of Np products.  Pure numpy.
+rather than a Python loop of Np products.  ``BandPrediction`` (the controller's
+per-step path) gets the same Theta and free response from one banded
+triangular solve (LAPACK dtbtrs).  Pure numpy/scipy.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dtbtrs
 
 
 @dataclass(frozen=True)
@@ -126,3 +130,118 @@ def simulate_linear(Abar: np.ndarray, B: np.ndarray, C: np.ndarray, x0: np.ndarr
         x = Abar @ x + B * u + cc
         out.append(C @ x)
     return np.concatenate(out)
+
+
+class BandPrediction:
+    """Theta and the free response of eq. (50)-(51) from one banded triangular solve
+    (the per-step hot path of ``MpcNmol``; ``prediction_matrices`` is the reference).
+
+    The stacked states X = [x(0); x(1); ...; x(Np)] of x(i+1) = Abar x(i) + r(i)
+    solve T X = R with T = I - (shift (x) Abar): unit lower block-bidiagonal.
+    Forward substitution on T is the recursion itself, so one LAPACK call
+    (dtbtrs) gives, column by column of R,
+
+    * column 0: column 0 of Theta (eq. 51) as state responses, x(0) = 0 and
+      r(i) = B s_0(i), s_0(i) = min(i + 1, b) the blocked ramp of eq. (49)
+      (b = move block: the input change after step i of the first decision);
+    * column 1: the free response, x(0) = x^ and r(i) = B u(k-1) + c.
+
+    Decision j ramps over steps j b .. (j+1) b - 1, s_j(i) = s_0(i - j b): the
+    model is time-invariant over the horizon, so column j of Theta is column 0
+    delayed by j b steps (a copy, no solve).  No powers of Abar, no Markov
+    parameters, no ramp matrix.  The output rows are picked by C, which must
+    select state rows (``selection``).
+
+    The states are reordered inside (``order``) to narrow the band: T's lower
+    band width is nx + max(pos(r) - pos(s)) over the nonzeros Abar[r, s]
+    (5 instead of 7 for the AUV: z feeds only itself).  Buffers are kept (a
+    step writes only what changes): the band storage ``ab`` of T, where
+    ``set_block`` rewrites Abar[:2, :2] (the only part the linearisation
+    changes, eq. 43: g acts on w, q through w, q), and ``Xb`` = [Theta_0 |
+    free | Theta_1 .. Theta_{Nu-1} | output masks], the first two columns
+    solved in place.
+    """
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, Np: int, Nu: int, block: int = 1):
+        A = np.asarray(A, float)
+        nx = A.shape[0]
+        self.nx, self.Np, self.Nu, self.block = nx, int(Np), int(Nu), int(block)
+        sel = self.selection(C)
+        if sel is None:
+            raise ValueError("BandPrediction needs C to select state rows")
+        # pattern of Abar: A plus the full 2x2 block the linearisation writes
+        nz = A != 0.0
+        nz[:2, :2] = True
+        nz |= np.eye(nx, dtype=bool)
+        self.order = order = min(itertools.permutations(range(nx)),
+                                 key=lambda o: max(o.index(r) - o.index(s) for r, s in zip(*np.nonzero(nz))))
+        pos = [order.index(k) for k in range(nx)]          # internal position of state k
+        self.pos = pos
+        self.rows = tuple(pos[r] for r in sel)              # internal rows of the outputs
+        kd = nx + max(pos[r] - pos[s] for r, s in zip(*np.nonzero(nz)))
+        n = nx * (Np + 1)
+        self.n = n
+        # lower band storage: ab[i - j, j] = T[i, j]; the unit diagonal is implied (diag='U')
+        self.ab = np.zeros((kd + 1, n), order="F")
+        self.ab[0] = 1.0
+        self._blk = []
+        for r in range(nx):
+            for s in range(nx):
+                if A[r, s] != 0.0 or (r < 2 and s < 2):
+                    # T[nx(l+1) + pos r, nx l + pos s] = -Abar[r, s] for every block l
+                    view = self.ab[nx + pos[r] - pos[s], pos[s]:nx * Np:nx]
+                    view[:] = -A[r, s]
+                    if r < 2 and s < 2:
+                        self._blk.append(view)
+        Bi = np.asarray(B, float)[list(order)]
+        s0 = np.minimum(np.arange(Np) + 1, block).astype(float)
+        self.R0 = np.zeros(n)
+        self.R0[nx:] = (s0[:, None] * Bi[None, :]).reshape(-1)
+        p = len(self.rows)
+        self.Xb = np.zeros((n, Nu + 1 + p), order="F")
+        for o, r in enumerate(self.rows):
+            self.Xb[nx + r::nx, Nu + 1 + o] = 1.0
+        self.X = self.Xb[:, :2]                       # F-contiguous: solved in place
+        self.XT = self.Xb.T[:Nu + 1]                  # rows: Theta_0, free, Theta_1, ..
+        self.theta0 = self.Xb[:, 0]
+        self.x0 = self.Xb[:nx, 1]
+        self.forcing = self.Xb[nx:, 1].reshape(Np, nx)
+        # column 1 + j (j >= 1) = column 0 delayed by j b steps (top rows stay 0)
+        self._shifts = [(self.Xb[nx * j * block:, 1 + j], self.Xb[:n - nx * j * block, 0])
+                        for j in range(1, Nu)]
+
+    @staticmethod
+    def selection(C: np.ndarray):
+        """The state rows C picks (C = rows of the identity), else None."""
+        C = np.asarray(C, float)
+        rows = []
+        for row in C:
+            nz = np.flatnonzero(row)
+            if len(nz) != 1 or row[nz[0]] != 1.0:
+                return None
+            rows.append(int(nz[0]))
+        return tuple(rows)
+
+    def set_block(self, a00: float, a01: float, a10: float, a11: float) -> None:
+        """Abar[:2, :2] = [[a00, a01], [a10, a11]] in every block of T (the rest of Abar is A)."""
+        b00, b01, b10, b11 = self._blk
+        b00.fill(-a00)
+        b01.fill(-a01)
+        b10.fill(-a10)
+        b11.fill(-a11)
+
+    def solve(self, x0: list, forcing: list) -> np.ndarray:
+        """Fill R (x(0) = ``x0``, r(i) = ``forcing`` for every i, both in the model's state
+        order) and solve; returns Xb (state responses in ``order``, then the masks)."""
+        o = self.order
+        self.theta0[:] = self.R0
+        self.x0[:] = [x0[k] for k in o]
+        self.forcing[:] = [forcing[k] for k in o]
+        out, info = dtbtrs(self.ab, self.X, uplo="L", diag="U", overwrite_b=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dtbtrs info {info}")
+        if out is not self.X:                   # f2py copied after all: keep Xb the result
+            self.X[:] = out
+        for dst, src in self._shifts:
+            dst[:] = src
+        return self.Xb
