@@ -172,7 +172,9 @@ def test_ctrl_c_keeps_finished_rows_and_resumes(tmp_path, workers):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
     t_end = time.monotonic() + 120
     while time.monotonic() < t_end and proc.poll() is None:
-        if os.path.isdir(out / "rows") and len([n for n in os.listdir(out / "rows") if n.endswith(".json")]) >= 2:
+        # finished rows only: a row being written is a hidden temporary '.tmp-*.json' until renamed
+        if os.path.isdir(out / "rows") and len([n for n in os.listdir(out / "rows")
+                                                 if n.endswith(".json") and not n.startswith(".")]) >= 2:
             break
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()
@@ -182,7 +184,8 @@ def test_ctrl_c_keeps_finished_rows_and_resumes(tmp_path, workers):
     assert "interrupted" in err and "Traceback" not in err
     kept = {r["id"]: r for r in _rows(out)}
     assert 2 <= len(kept) < 8 and all(r["status"] == "ok" for r in kept.values())
-    assert sorted(kept) == sorted(n[:-5] for n in os.listdir(out / "rows") if n.endswith(".json"))
+    assert sorted(kept) == sorted(n[:-5] for n in os.listdir(out / "rows") if n.endswith(".json")
+                                  and not n.startswith("."))
     p = run_cli(*args[:-3], "--workers", "1", "--no-figures", check=True)
     assert "8 runs (8 ok, 0 error)" in p.stdout
     after = {r["id"]: r for r in _rows(out)}

@@ -240,6 +240,7 @@ class _Player:
             deep = replace(C.qos_spec(t), depth=max(C.qos_spec(t).depth, 1000))
             self.subs[t] = self.node.create_subscription(self.classes[t], t, self._cb(t), q(deep), raw=True)
         self.sim_ns = 0
+        self.reports = {}   # role -> {topic: matched readers}, the fresh nodes' readiness statuses
 
     def _cb(self, topic):
         from auv_dive_msgs_py import convert as cv
@@ -248,8 +249,10 @@ class _Player:
         def on_msg(data, info):
             msg = self._deser(data, self.classes[topic])
             src = info.get('source_timestamp') if isinstance(info, dict) else None
-            if diag and cv.readiness_counts(msg) is not None:
-                # a fresh node's readiness status: recorded, but it answers no sample
+            counts = cv.readiness_counts(msg) if diag else None
+            if counts is not None:
+                # a fresh node's readiness status (see missing()): recorded, but it answers no sample
+                self.reports[_DIAG_ROLE[topic]] = counts
                 self.writer.write(topic, data, self.sim_ns, src if src else self.sim_ns)
                 return
             k = C.sample_index(_stamp_ns(topic, msg), self.plan.scenario.Ts_ns)
@@ -273,6 +276,12 @@ class _Player:
             for t in (C.STATE_ESTIMATE, C.ELEVATOR_CMD):
                 if self.node.count_subscribers(t) < 2:
                     need.append(f'the fresh nodes subscribed to {t}')
+        # and their writers must have matched every reader in the graph (discovery is
+        # pairwise: the fresh observer may see this player before the fresh MPC)
+        from ..nodes.sim_session import readiness_shortfall
+        roles = {_DIAG_ROLE[t] for t in self.plan.outputs if t in _DIAG_ROLE}
+        topics = {t for r in self.reports.values() for t in r}
+        need += readiness_shortfall(roles, self.reports, {t: self.node.count_subscribers(t) for t in topics})
         return need
 
     def publish(self, topic: str, data: bytes, t_ns: int, record: bool = True) -> None:
@@ -585,6 +594,10 @@ def _node_faults(player, deser) -> dict:
                 bad.append((k * player.plan.scenario.Ts, d.get('message', '')))
         out[t] = {'count': len(bad), 'first': bad[:5]}
     return out
+
+
+#: The fresh node whose readiness statuses a diagnostics topic carries.
+_DIAG_ROLE = {C.OBSERVER_DIAGNOSTICS: 'observer', C.MPC_DIAGNOSTICS: 'mpc'}
 
 
 # --- play (rerun none) -------------------------------------------------------------
