@@ -9,14 +9,15 @@ import numpy as np
 from ..rundir import write_json_atomic, write_text_atomic
 
 
-#: Goals of the benchmark issue: name -> (op, value, unit, what).
+#: Goals of the performance issues (16: MPC step, NMPC ratio, in-process loop, graph):
+#: name -> (op, value, unit, what).
 TARGETS = {
-    "mpc_nmol_step_median_us": ("<=", 200.0, "us", "MPC-NMOL step, median"),
-    "mpc_nmol_step_p99_us": ("<=", 1000.0, "us", "MPC-NMOL step, p99"),
-    "nmpc_over_mpc_nmol": (">=", 50.0, "x", "NMPC / MPC-NMOL step time (medians, same states)"),
+    "mpc_nmol_step_median_us": ("<=", 50.0, "us", "MPC-NMOL step, median"),
+    "mpc_nmol_step_p99_us": ("<=", 200.0, "us", "MPC-NMOL step, p99"),
+    "nmpc_over_mpc_nmol": (">=", 40.0, "x", "NMPC / MPC-NMOL step time (medians, same states)"),
     "nroo_step_median_us": ("<=", 100.0, "us", "NROO update, median"),
     "foo_step_median_us": ("<=", 100.0, "us", "FOO update, median"),
-    "inprocess_steps_per_s": (">=", 2000.0, "steps/s", "in-process closed loop with waves"),
+    "inprocess_steps_per_s": (">=", 5000.0, "steps/s", "in-process closed loop with waves"),
     "lockstep_steps_per_s": (">=", 500.0, "steps/s", "node graph, lockstep"),
     "realtime_deadline_miss_fraction": ("<=", 0.01, "", "node graph, real time: missed deadlines"),
 }
@@ -65,8 +66,8 @@ def _scaling_figure(scaling: dict, path: str) -> str:
         x = [r[axis] for r in rows]
         ax.plot(x, [r["median"] for r in rows], "o-", label="median")
         ax.plot(x, [r["p99"] for r in rows], "s--", label="p99")
-        ax.axhline(TARGETS["mpc_nmol_step_median_us"][1], color="g", lw=0.8, ls=":", label="median target 200 us")
-        ax.axhline(TARGETS["mpc_nmol_step_p99_us"][1], color="r", lw=0.8, ls=":", label="p99 target 1 ms")
+        ax.axhline(TARGETS["mpc_nmol_step_median_us"][1], color="g", lw=0.8, ls=":", label=f"median target {TARGETS['mpc_nmol_step_median_us'][1]:g} us")
+        ax.axhline(TARGETS["mpc_nmol_step_p99_us"][1], color="r", lw=0.8, ls=":", label=f"p99 target {TARGETS['mpc_nmol_step_p99_us'][1]:g} us")
         d = scaling["default"]
         other = "Nu" if axis == "Np" else "Np"
         ax.set_title(f"MPC-NMOL step vs {axis} ({other} = {d[other]})")
