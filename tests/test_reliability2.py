@@ -34,10 +34,14 @@ def _node_script(body: str, timeout=120) -> dict:
         from auv_dive_msgs_py import convert as cv, contract as C
         rclpy.init(args=['x', '--ros-args', '-p', 'case:=1', '-p', 'duration:=10'])
         TS = 10_000_000
+        from rclpy.serialization import deserialize_message
         def capture(node):
+            # the nodes publish CDR bytes (fastcdr): read them as any subscriber would
             out = {'est': {}, 'diag': []}
-            node.pub.publish = lambda m: out['est'].__setitem__(cv.header_ns(m), m)
-            node.diag.publish = lambda m: out['diag'].append(cv.diagnostics_to_dict(m))
+            cls = node.pub.msg_type
+            msg = lambda m, c: deserialize_message(m, c) if isinstance(m, bytes) else m
+            node.pub.publish = lambda m: out['est'].__setitem__(cv.header_ns(msg(m, cls)), msg(m, cls))
+            node.diag.publish = lambda m: out['diag'].append(cv.diagnostics_to_dict(msg(m, cv.DiagnosticArray)))
             return out
         def y_at(k, z=0.0, th=0.0):
             # a vehicle at rest with a little sensor noise (bit-identical readings would be 'stale')

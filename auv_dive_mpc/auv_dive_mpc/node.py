@@ -29,6 +29,7 @@ from rclpy.node import Node  # noqa: E402
 
 from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
+from auv_dive_msgs_py import fastcdr as fc  # noqa: E402
 from auv_dive_msgs_py.model import get_model  # noqa: E402
 
 from .session import Command, MpcSession, is_uncorrected  # noqa: E402
@@ -65,12 +66,14 @@ class MpcNode(nc.AnsweringNode, Node):
         self.pub = self.create_publisher(cv.JointState, C.ELEVATOR_CMD, C.qos_profile(C.ELEVATOR_CMD))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.MPC_DIAGNOSTICS,
                                           C.qos_profile(C.MPC_DIAGNOSTICS))
+        # The lockstep inputs raw: read from their CDR bytes (fastcdr, issue 16), and the
+        # outputs sent as bytes fastcdr wrote.
         self.create_subscription(cv.Odometry, C.STATE_ESTIMATE, self._on_xhat,
-                                 C.qos_profile(C.STATE_ESTIMATE))
+                                 C.qos_profile(C.STATE_ESTIMATE), raw=True)
         self.create_subscription(cv.PoseStamped, C.REFERENCE, self._on_ref, C.qos_profile(C.REFERENCE))
         if self.load_names is not None:
             self.create_subscription(cv.JointState, C.DISTURBANCE_STATE, self._on_dist,
-                                     C.qos_profile(C.DISTURBANCE_STATE))
+                                     C.qos_profile(C.DISTURBANCE_STATE), raw=True)
         self.create_subscription(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, self._on_sim_diag,
                                  C.qos_profile(C.SIM_DIAGNOSTICS))
         self._start_readiness_reports([self.pub, self.diag], 'auv_dive_mpc')
@@ -85,7 +88,7 @@ class MpcNode(nc.AnsweringNode, Node):
 
     def _on_dist(self, msg):
         try:
-            t_ns, d = cv.disturbance_to_d(msg, self.load_names)
+            t_ns, d = fc.disturbance_from_cdr(msg, self.load_names)
         except nc.BadInput as e:
             self.get_logger().warn(f'ignored disturbance state: {e}')
             return
@@ -104,29 +107,30 @@ class MpcNode(nc.AnsweringNode, Node):
 
     def _on_xhat(self, msg):
         self._input_seen()
-        if self._drain_queue is not None:
-            self._drain_queue.append(msg)
-            return
-        p, v = msg.pose.pose, msg.twist.twist
         try:
-            theta = cv.quaternion_to_pitch(p.orientation.x, p.orientation.y, p.orientation.z,
-                                           p.orientation.w)
-        except nc.BadInput:
-            theta = float('nan')  # the core holds on a non-finite estimate
-        xhat = np.array([v.linear.z, v.angular.y, p.position.z, theta], float)
-        uncorrected = is_uncorrected(msg.pose.covariance[14])  # the [z, z] entry
+            # theta NaN for a quaternion that is no pitch: the core holds on a non-finite estimate
+            t_ns, xhat, z_var = fc.estimate_from_cdr(msg)
+        except nc.BadInput as e:   # bytes rclpy cannot read either
+            self.get_logger().warn(f'ignored estimate: {e}')
+            self.session.on_malformed(C.STATE_ESTIMATE, str(e))
+            return
+        if self._drain_queue is not None:
+            self._drain_queue.append((t_ns, (t_ns, xhat, z_var)))
+            return
+        self._answer((t_ns, xhat, z_var))
+
+    def _answer(self, item):
+        t_ns, xhat, z_var = item
+        uncorrected = is_uncorrected(z_var)  # the [z, z] entry
         if self.load_names is not None:   # wait for d^ only if someone publishes it
             # a graph query costs ~0.1 ms: counted every LOAD_CHECK_S of sample time, and at
             # once while no publisher is known (the observer may have just started)
-            k = cv.header_ns(msg) // self.Ts_ns
+            k = t_ns // self.Ts_ns
             if (not self.session.load_expected or self._load_check_k is None
                     or abs(k - self._load_check_k) * self.sc.Ts >= LOAD_CHECK_S):
                 self.session.load_expected = self.count_publishers(C.DISTURBANCE_STATE) > 0
                 self._load_check_k = k
-        self._publish(self.session.on_estimate(cv.header_ns(msg), xhat, uncorrected, time.monotonic()))
-
-    def _answer(self, msg):
-        self._on_xhat(msg)
+        self._publish(self.session.on_estimate(t_ns, xhat, uncorrected, time.monotonic()))
 
     def _on_matched(self):
         self.session.restart_join_wait(time.monotonic())
@@ -135,11 +139,11 @@ class MpcNode(nc.AnsweringNode, Node):
     def _publish(self, outputs):
         for o in outputs:
             if isinstance(o, Command):
-                self.pub.publish(cv.elevator_msg(o.t_ns, o.delta))
+                self.pub.publish(fc.elevator_cdr(o.t_ns, o.delta))
             elif self.diag_rate.due(o.t_ns // self.Ts_ns, o.level,
                                     (o.level, o.values.get('fault'), o.values.get('fallback'),
                                      o.values.get('converged'))):
-                self.diag.publish(cv.diagnostics_msg(o.t_ns, 'auv_dive_mpc', level=o.level,
+                self.diag.publish(fc.diagnostics_cdr(o.t_ns, 'auv_dive_mpc', level=o.level,
                                                      message=o.message, values=o.values))
 
 

@@ -24,6 +24,7 @@ from rclpy.node import Node  # noqa: E402
 
 from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
+from auv_dive_msgs_py import fastcdr as fc  # noqa: E402
 from auv_dive_msgs_py.model import get_model  # noqa: E402
 
 from .gate import MeasurementGate  # noqa: E402
@@ -81,26 +82,28 @@ class ObserverNode(nc.AnsweringNode, Node):
                                                C.qos_profile(C.WAVE_ESTIMATE))
         self.diag = self.create_publisher(cv.DiagnosticArray, C.OBSERVER_DIAGNOSTICS,
                                           C.qos_profile(C.OBSERVER_DIAGNOSTICS))
+        # The lockstep inputs raw: read from their CDR bytes (fastcdr, issue 16), and the
+        # outputs sent as bytes fastcdr wrote.
         if self.session.truth:
             self.create_subscription(cv.Odometry, C.GROUND_TRUTH, self._on_truth,
-                                     C.qos_profile(C.GROUND_TRUTH))
+                                     C.qos_profile(C.GROUND_TRUTH), raw=True)
         else:
             self.create_subscription(cv.PoseWithCovarianceStamped, C.MEASUREMENT, self._on_y,
-                                     C.qos_profile(C.MEASUREMENT))
+                                     C.qos_profile(C.MEASUREMENT), raw=True)
         self.create_subscription(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, self._on_sim_diag,
                                  C.qos_profile(C.SIM_DIAGNOSTICS))
         # Subscribed in truth mode too, so the graph looks the same to the sim's ready check.
         self.create_subscription(cv.JointState, C.ELEVATOR_CMD, self._on_u,
-                                 C.qos_profile(C.ELEVATOR_CMD))
+                                 C.qos_profile(C.ELEVATOR_CMD), raw=True)
         self.create_timer(0.05, self._on_tick)  # wall timer: only for the u_wait_s timeout
         self._start_readiness_reports(
             [self.pub, self.diag] + ([self.pub_d, self.pub_w] if self.load_model is not None else []),
             'auv_dive_observer')
 
-    # --- inputs: convert, hand to the session, publish what it returns -----------
+    # --- inputs: convert (CDR bytes, or a message object), hand to the session, publish what it returns
     def _on_u(self, msg):
         try:
-            t_ns, u = cv.elevator_to_delta(msg)
+            t_ns, u = fc.elevator_from_cdr(msg)
         except nc.BadInput as e:
             self.get_logger().warn(f'ignored elevator command: {e}')
             self._publish(self.session.on_malformed(C.ELEVATOR_CMD, str(e)))
@@ -116,32 +119,38 @@ class ObserverNode(nc.AnsweringNode, Node):
 
     def _on_y(self, msg):
         self._input_seen()
-        if self._drain_queue is not None:
-            self._drain_queue.append(msg)
-            return
-        p = msg.pose.pose
         try:
-            theta = cv.quaternion_to_pitch(p.orientation.x, p.orientation.y, p.orientation.z,
-                                           p.orientation.w)
-        except nc.BadInput:
-            theta = float('nan')  # a NaN / zero quaternion: the gate rejects the sample
-        y = np.array([p.position.z, theta], float)
-        self._publish(self.session.on_measurement(cv.header_ns(msg), y, time.monotonic()))
+            # a NaN / zero quaternion gives theta NaN: the gate rejects the sample
+            t_ns, y = fc.measurement_from_cdr(msg, nan_pitch=True)
+        except nc.BadInput as e:   # bytes rclpy cannot read either
+            self.get_logger().warn(f'ignored measurement: {e}')
+            self._publish(self.session.on_malformed(C.MEASUREMENT, str(e)))
+            return
+        if self._drain_queue is not None:
+            self._drain_queue.append((t_ns, (t_ns, y)))
+            return
+        self._answer((t_ns, y))
 
     def _on_truth(self, msg):
         self._input_seen()
         try:
-            t_ns, x = cv.odometry_to_x(msg)
+            t_ns, x = fc.odometry_from_cdr(msg)
         except nc.BadInput as e:
-            self._publish(self.session.bad_truth(cv.header_ns(msg), str(e)))
+            try:
+                t_bad = fc.stamp_from_cdr(msg, cv.Odometry)
+            except nc.BadInput:
+                self._publish(self.session.on_malformed(C.GROUND_TRUTH, str(e)))
+                return
+            self._publish(self.session.bad_truth(t_bad, str(e)))
             return
         self._publish(self.session.on_truth(t_ns, x))
 
     def _on_tick(self):
         self._publish(self.session.on_tick(time.monotonic()))
 
-    def _answer(self, msg):
-        self._on_y(msg)
+    def _answer(self, item):
+        t_ns, y = item
+        self._publish(self.session.on_measurement(t_ns, y, time.monotonic()))
 
     # --- outputs ------------------------------------------------------------------
     def _publish(self, outputs):
@@ -149,13 +158,13 @@ class ObserverNode(nc.AnsweringNode, Node):
             if isinstance(o, Estimate):
                 if o.d is not None:
                     # the load states before the estimate: the MPC waits for both
-                    self.pub_d.publish(cv.disturbance_msg(o.t_ns, self.load_model.names, o.d))
+                    self.pub_d.publish(fc.disturbance_cdr(o.t_ns, self.load_model.names, o.d))
                     w = self.load_model.load(o.d)
-                    self.pub_w.publish(cv.wave_wrench_msg(o.t_ns, float(w[0]), float(w[1])))
-                self.pub.publish(cv.odometry_msg(o.t_ns, o.xhat, o.cov))
+                    self.pub_w.publish(fc.wave_wrench_cdr(o.t_ns, float(w[0]), float(w[1])))
+                self.pub.publish(fc.odometry_cdr(o.t_ns, o.xhat, o.cov))
             elif self.diag_rate.due(o.t_ns // self.Ts_ns, o.level,
                                     (o.level, o.values.get('fault'), o.values.get('kind'))):
-                self.diag.publish(cv.diagnostics_msg(o.t_ns, 'auv_dive_observer', level=o.level,
+                self.diag.publish(fc.diagnostics_cdr(o.t_ns, 'auv_dive_observer', level=o.level,
                                                      message=o.message, values=o.values))
 
 

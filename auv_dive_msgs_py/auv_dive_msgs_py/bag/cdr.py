@@ -23,8 +23,8 @@ _ARRAY_RE = re.compile(r'^([^\[]+)(?:\[(<=)?(\d*)\])?$')
 _PLAN_CACHE: Dict[str, list] = {}
 
 
-def _parse_fields(type_name: str) -> List[Tuple[str, Optional[str], int]]:
-    """(base type, array kind None|'fixed'|'seq', fixed length) per field of a .msg."""
+def _parse_fields(type_name: str) -> List[Tuple[str, Optional[str], int, str]]:
+    """(base type, array kind None|'fixed'|'seq', fixed length, field name) per field of a .msg."""
     text = _msg_file(type_name, '.msg').read_text(encoding='utf-8')
     pkg = _PKG_TYPE_RE.match(type_name).group(1)
     fields = []
@@ -44,7 +44,7 @@ def _parse_fields(type_name: str) -> List[Tuple[str, Optional[str], int]]:
             if base == 'wstring':
                 raise BadInput(f'{type_name}: wstring fields are not supported')
             base = base if '/' in base else f'{pkg}/{base}'
-        fields.append((base, kind, int(m.group(3) or 0)))
+        fields.append((base, kind, int(m.group(3) or 0), tokens[1]))
     return fields
 
 
@@ -61,7 +61,7 @@ def _plan(type_name: str) -> list:
     fields = _parse_fields(type_name)
     if not fields:
         prim(1, 1)  # ROS 2 serialises an empty message as one uint8
-    for base, kind, n in fields:
+    for base, kind, n, _name in fields:
         if kind == 'seq':
             elem = ('prim', _PRIM_SIZE[base]) if base in _PRIM_SIZE else (
                 ('str',) if base == 'string' else ('msg', _plan(base)))

@@ -11,7 +11,6 @@ import sys
 import time
 from typing import Any, Callable, Dict, Optional
 
-from ..contract import ns_from_stamp
 from ..errors import BadInput, as_integer
 from ..ros_env import ensure_ros_env
 from .params import check_ros_args, setup_params
@@ -165,8 +164,9 @@ class AnsweringNode:
     node loses nothing from the bag), then answers only the newest of the samples
     queued while it was starting: the sim gave up on the older ones.
     Needs ``self.pub``, ``self.diag``, ``self.expect_subscribers``, ``self.mode``
-    and ``self._answer(msg)``; the input callback must append to
-    ``self._drain_queue`` while it is a list.
+    and ``self._answer(item)``; the input callback must append ``(t_ns, item)``
+    (the sample's stamp and what ``_answer`` takes) to ``self._drain_queue`` while
+    it is a list.
     """
 
     _drain_queue = None
@@ -220,7 +220,7 @@ class AnsweringNode:
                 ex.spin_once(timeout_sec=0.02)
             queued, self._drain_queue = self._drain_queue, None
             if queued:
-                self._answer(max(queued, key=lambda m: ns_from_stamp(m.header.stamp)))
+                self._answer(max(queued, key=lambda e: e[0])[1])
         while not stop:
             ex.spin_once(timeout_sec=0.1)
         return 0

@@ -58,7 +58,7 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 
 from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
-from auv_dive_msgs_py.bag import canonical_cdr  # noqa: E402
+from auv_dive_msgs_py import fastcdr as fc  # noqa: E402
 
 from .sim_session import OWNED_TOPICS, foreign_line  # noqa: E402
 
@@ -134,11 +134,16 @@ class RecorderNode(Node):
         if self.writer.closed:
             return
         if topic == C.CLOCK and self.sim_time:
-            self.sim_ns = max(self.sim_ns, cv.clock_to_ns(deserialize_message(data, cv.Clock)))
+            try:
+                self.sim_ns = max(self.sim_ns, fc.clock_from_cdr(data))
+            except nc.BadInput as e:
+                print(f'recorder: dropped a malformed message on {topic}: {e}', file=sys.stderr)
+                return
         try:
             # rclpy leaves CDR padding uninitialised: compare and store canonical bytes,
-            # so a retransmitted sample is recognised as the copy it is.
-            data = canonical_cdr(self.types[topic], data)
+            # so a retransmitted sample is recognised as the copy it is.  What the
+            # graph's nodes send (fastcdr) is canonical already: then a few slice compares.
+            data = fc.canonical(self.types[topic], data)
         except nc.BadInput as e:
             print(f'recorder: dropped a malformed message on {topic}: {e}', file=sys.stderr)
             return

@@ -78,6 +78,7 @@ from rclpy.node import Node  # noqa: E402
 
 from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
+from auv_dive_msgs_py import fastcdr as fc  # noqa: E402
 
 from . import sim_session as S  # noqa: E402
 
@@ -124,8 +125,10 @@ class SimNode(Node):
             C.SIM_DIAGNOSTICS: self.create_publisher(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, q(C.SIM_DIAGNOSTICS)),
             C.REFERENCE: self.create_publisher(cv.PoseStamped, C.REFERENCE, q(C.REFERENCE)),
         }
+        # raw: the command is read from its CDR bytes (fastcdr), and every sample is sent as
+        # bytes fastcdr wrote (issue 16: rclpy's message conversion was most of a step)
         self.cmd_sub = self.create_subscription(cv.JointState, C.ELEVATOR_CMD, self._on_cmd,
-                                                q(C.ELEVATOR_CMD))
+                                                q(C.ELEVATOR_CMD), raw=True)
         # the readiness statuses of the observer and MPC (ready condition, see missing())
         self.reports = {}
         for role, topic in (('observer', C.OBSERVER_DIAGNOSTICS), ('mpc', C.MPC_DIAGNOSTICS)):
@@ -137,7 +140,7 @@ class SimNode(Node):
     # --- helpers -----------------------------------------------------------------
     def _on_cmd(self, msg):
         try:
-            t_ns, u = cv.elevator_to_delta(msg)
+            t_ns, u = fc.elevator_from_cdr(msg)
         except nc.BadInput as e:
             self.get_logger().warn(f'ignored elevator command: {e}')
             self._publish_diag(self.session.on_malformed(str(e)))   # counted, said (issue 12 item 2)
@@ -153,7 +156,7 @@ class SimNode(Node):
 
     def _diag(self, t_ns, level, message, values=None):
         self.pubs[C.SIM_DIAGNOSTICS].publish(
-            cv.diagnostics_msg(t_ns, 'auv_dive_sim', level=level, message=message, values=values))
+            fc.diagnostics_cdr(t_ns, 'auv_dive_sim', level=level, message=message, values=values))
 
     def _publish_diag(self, d: S.Diag):
         self._diag(d.t_ns, _LEVEL[d.level], d.message, d.values)
@@ -240,21 +243,21 @@ class SimNode(Node):
                 self.ex.spin_once(timeout_sec=0.02)
 
     def _publish_sample(self):
-        """/clock, y(k) (unless the fault schedule drops it) and x(k); the y message or None."""
+        """/clock, y(k) (unless the fault schedule drops it) and x(k); the y message (CDR bytes) or None."""
         smp = self.session.sample()
-        self.pubs[C.CLOCK].publish(cv.clock_msg(smp.t_ns))
+        self.pubs[C.CLOCK].publish(fc.clock_cdr(smp.t_ns))
         for d in smp.diags:
             self._publish_diag(d)
         y_msg = None
         if smp.y is not None:
-            y_msg = cv.measurement_msg(smp.t_ns, smp.y, self.session.sensors.covariance)
+            y_msg = fc.measurement_cdr(smp.t_ns, smp.y, self.session.sensors.covariance)
             self.pubs[C.MEASUREMENT].publish(y_msg)
-        self.pubs[C.GROUND_TRUTH].publish(cv.odometry_msg(smp.t_ns, smp.x))
-        self.pubs[C.SEA_SURFACE].publish(cv.sea_surface_msg(smp.t_ns, smp.sea))
+        self.pubs[C.GROUND_TRUTH].publish(fc.odometry_cdr(smp.t_ns, smp.x))
+        self.pubs[C.SEA_SURFACE].publish(fc.sea_surface_cdr(smp.t_ns, smp.sea))
         return y_msg
 
     def _publish_wave(self, t_ns, w):
-        self.pubs[C.WAVE_WRENCH].publish(cv.wave_wrench_msg(t_ns, float(w[0]), float(w[1])))
+        self.pubs[C.WAVE_WRENCH].publish(fc.wave_wrench_cdr(t_ns, float(w[0]), float(w[1])))
 
     # --- foreign participants (issue 12 item 1) ----------------------------------
     def foreign(self):
