@@ -537,11 +537,80 @@ def _default_layouts() -> None:
 _default_layouts()
 
 
+T_DIAGNOSTICS = 'diagnostic_msgs/msg/DiagnosticArray'
+#: At most this many JointState shapes are learnt by :func:`canonical` (foreign publishers
+#: may send any number of shapes: those take the walk).
+_LEARN_MAX = 8
+_learnt = set()
+
+
+def _word(data, pos: int, n: int) -> Tuple[int, int]:
+    """(uint32 at the 4-aligned ``pos``, the position after it); (-1, -1) unless the padding
+    before it is zero and it fits in ``n`` bytes.  Offsets are absolute: the body starts at
+    4, so alignment is the same counted from either."""
+    pad = (-pos) % 4
+    if pad and data[pos:pos + pad] != b'\0\0\0'[:pad]:
+        return -1, -1
+    pos += pad
+    if pos + 4 > n:
+        return -1, -1
+    return _U32.unpack_from(data, pos)[0], pos + 4
+
+
+def _skip_string(data, pos: int, n: int) -> int:
+    """Position after the CDR string at ``pos`` (see :func:`_word`), -1 if it does not fit."""
+    if pos < 0:
+        return -1
+    length, pos = _word(data, pos, n)
+    return pos + length if 0 <= pos and pos + length <= n else -1
+
+
+def _diagnostics_canonical(data) -> bool:
+    """True if ``data`` is a canonical DiagnosticArray (what diagnostics_cdr writes), i.e.
+    canonical_cdr would return it unchanged: walked over its strings-only layout with zero
+    padding and nothing after the last status."""
+    n = len(data)
+    if n < 20 or data[:4] != ENCAPSULATION:
+        return False
+    count, pos = _word(data, _skip_string(data, 12, n), n)   # header: stamp 4..12, frame_id
+    if pos < 0 or count > n:
+        return False
+    for _ in range(count):
+        if pos >= n:
+            return False
+        pos += 1                                  # level (byte)
+        for _ in range(3):                        # name, message, hardware_id
+            pos = _skip_string(data, pos, n)
+        kv, pos = _word(data, pos, n) if pos >= 0 else (-1, -1)
+        if pos < 0 or kv > n:
+            return False
+        for _ in range(2 * kv):                   # key, value
+            pos = _skip_string(data, pos, n)
+        if pos < 0:
+            return False
+    return pos == n
+
+
 def canonical(type_str: str, data) -> bytes:
     """bag.canonical_cdr(type_str, data), in a few slice compares when ``data`` is
     already canonical bytes of a known layout (what the builders here send)."""
     for lay in _BY_TYPE.get(type_str, ()):
         if lay.is_canonical(data):
             return bytes(data)
+    if type_str == T_DIAGNOSTICS and _diagnostics_canonical(data):
+        return bytes(data)
     from .bag.cdr import canonical_cdr
-    return canonical_cdr(type_str, data)
+    out = canonical_cdr(type_str, data)
+    if type_str == T_JOINTS and len(_learnt) < _LEARN_MAX:
+        _learn_joints(out)
+    return out
+
+
+def _learn_joints(data: bytes) -> None:
+    """Add the layout of this canonical JointState (names, positions only) to the known ones."""
+    msg = _slow(data, cv.JointState)
+    names = tuple(msg.name)
+    if len(msg.velocity) or len(msg.effort) or len(msg.position) != len(names) or msg.header.frame_id:
+        return
+    _learnt.add(names)
+    _get(_Joints, names)

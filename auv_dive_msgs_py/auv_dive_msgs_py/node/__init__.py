@@ -11,10 +11,10 @@ from ..errors import BadInput, as_bool, as_float, as_integer
 from ..contract import MODES, check_mode
 from .params import (GRAPH_PARAMS, check_ros_args, declare_params, scenario_defaults,
                      scenario_from_params, setup_params)
-from .runtime import (EXECUTOR_ENV, AnsweringNode, Shutdown, StopFlag, env_flag, executor_kind,
+from .runtime import (EXECUTOR_ENV, AnsweringNode, RawTaker, Shutdown, StopFlag, env_flag, executor_kind,
                       make_executor, node_main, wait_matched)
 
-__all__ = ['AnsweringNode', 'BadInput', 'GRAPH_PARAMS', 'MODES', 'Shutdown', 'StopFlag', 'as_bool',
+__all__ = ['AnsweringNode', 'RawTaker', 'BadInput', 'GRAPH_PARAMS', 'MODES', 'Shutdown', 'StopFlag', 'as_bool',
            'as_float', 'as_integer', 'check_mode', 'check_ros_args', 'declare_params', 'env_flag',
            'EXECUTOR_ENV', 'executor_kind', 'make_executor',
            'node_main', 'scenario_defaults', 'scenario_from_params', 'setup_params', 'wait_matched']

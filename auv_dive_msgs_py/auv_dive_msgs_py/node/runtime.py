@@ -36,6 +36,10 @@ class StopFlag:
         return self.signum is not None
 
 
+#: Environment variable: a directory; each node then runs under cProfile and leaves PROG.prof there.
+PROFILE_ENV = 'AUV_DIVE_PROFILE'
+
+
 def node_main(prog: str, build: Callable, args=None) -> int:
     """Run a node: ``build(rclpy_args, stop) -> node`` with ``node.run(stop) -> int``.
 
@@ -58,7 +62,16 @@ def node_main(prog: str, build: Callable, args=None) -> int:
         except Exception as e:  # malformed --ros-args
             raise BadInput(f'bad ROS arguments: {str(e).splitlines()[0] if str(e) else e}') from None
         node = build(argv, stop)
-        return int(node.run(stop) or 0)
+        prof_dir = os.environ.get(PROFILE_ENV, '')
+        if not prof_dir:
+            return int(node.run(stop) or 0)
+        # a benchmark aid (issue 16): the run loop under cProfile, stats to DIR/PROG.prof
+        import cProfile
+        prof = cProfile.Profile()
+        try:
+            return int(prof.runcall(node.run, stop) or 0)
+        finally:
+            prof.dump_stats(os.path.join(prof_dir, f'{prog}.prof'))
     except BadInput as e:
         print(f'{prog}: {e}', file=sys.stderr, flush=True)
         return 2
@@ -228,3 +241,51 @@ class AnsweringNode:
     def close(self):
         if getattr(self, 'ex', None) is not None:
             self.ex.shutdown(timeout_sec=0)
+
+
+class RawTaker:
+    """Takes the messages of raw subscriptions straight from their rcl handles (issue 16).
+
+    The SingleThreadedExecutor's Python machinery (wait-set building, callback-group
+    checks, a task per message) cost the recorder ~0.2 ms per message, more CPU than
+    any other node of a lockstep step.  This does what its ``spin_once`` calls do for
+    ``subs`` and nothing else: one wait, then one message from each ready subscription,
+    in ``subs`` order (the executor's order too, so messages of a backlog reach the
+    callbacks interleaved as before), each callback called with ``(data, info)``.
+    The node's other entities (parameter services, the sim-time clock) are left to
+    the executor: spin it now and then.  Built from rclpy's own wait-set binding (as
+    ``rclpy.wait_for_message`` uses it); AttributeError/ImportError if that is missing.
+    """
+
+    def __init__(self, node, subs):
+        from contextlib import ExitStack
+
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        self.subs = [(s.handle, s.msg_type, cb) for s, cb in subs]
+        self._stack = ExitStack()
+        # the handles stay in use (not destroyable) while this takes from them
+        self._stack.enter_context(node.context.handle)
+        for h, _, _ in self.subs:
+            self._stack.enter_context(h)
+        self.ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
+
+    def spin_once(self, timeout_sec: float) -> int:
+        """Wait up to ``timeout_sec`` for messages; deliver one per ready subscription; how many."""
+        ws = self.ws
+        ws.clear_entities()
+        for h, _, _ in self.subs:
+            ws.add_subscription(h)
+        ws.wait(int(timeout_sec * 1e9))
+        ready = ws.get_ready_entities('subscription')
+        n = 0
+        if ready:
+            for h, cls, cb in self.subs:
+                if h.pointer in ready:
+                    r = h.take_message(cls, True)
+                    if r is not None:
+                        cb(*r)
+                        n += 1
+        return n
+
+    def close(self) -> None:
+        self._stack.close()

@@ -110,6 +110,7 @@ class RecorderNode(Node):
         self.complete_at = None
         self.first_sample_ns = None   # stamp of the first ground truth recorded (did we miss the start?)
         self.foreign = None           # a line naming a foreign participant seen on the sim's topics
+        self.subs = []   # (subscription, callback) for the RawTaker
         for name, spec in C.TOPICS.items():
             self.writer.add_topic(name, spec.type, spec.qos)
             # The contract QoS with a deep reader queue: DDS acknowledges a sample
@@ -117,8 +118,9 @@ class RecorderNode(Node):
             # the writers' keep_last 10 histories are never overrun (with depth
             # 10 here, 3 % of a 200-step lockstep run was lost in a stall).
             qos = replace(spec.qos, depth=max(spec.qos.depth, RECORDER_DEPTH))
-            self.create_subscription(C.type_class(spec.type), name, self._cb(name),
-                                     C.qos_profile(qos), raw=True)
+            cb = self._cb(name)
+            self.subs.append((self.create_subscription(C.type_class(spec.type), name, cb,
+                                                       C.qos_profile(qos), raw=True), cb))
 
     def _cb(self, topic):
         if not self.message_info:
@@ -173,13 +175,26 @@ class RecorderNode(Node):
 
     def run(self, stop) -> int:
         self.ex = ex = nc.make_executor(self, 'recorder', message_info=self.message_info)
+        # The topics are taken by a RawTaker (the executor's order, without its Python
+        # overhead, issue 16); the executor serves the rest (parameter services, the
+        # sim-time clock) every 0.5 s.
+        try:
+            self.taker = nc.RawTaker(self, self.subs) if self.message_info else None
+        except (ImportError, AttributeError, TypeError, RuntimeError) as e:
+            print(f'recorder: taking messages through the executor ({type(e).__name__}: {e})',
+                  file=sys.stderr, flush=True)
+            self.taker = None
+        spin = ex.spin_once if self.taker is None else self.taker.spin_once
         t_graph = 0.0
         while not stop and self.write_error is None:
-            ex.spin_once(timeout_sec=0.05)
-            if time.monotonic() > t_graph and self.foreign is None:   # a second sim or player?
+            spin(0.05)
+            if time.monotonic() > t_graph:
                 t_graph = time.monotonic() + 0.5
-                self.foreign = foreign_line({t: self.count_publishers(t) for t in OWNED_TOPICS},
-                                            'the bag mixes two runs')
+                if self.taker is not None:
+                    ex.spin_once(timeout_sec=0)
+                if self.foreign is None:   # a second sim or player?
+                    self.foreign = foreign_line({t: self.count_publishers(t) for t in OWNED_TOPICS},
+                                                'the bag mixes two runs')
             if self.complete_at is not None:
                 short = self.shortfall()
                 if not short:
@@ -212,6 +227,9 @@ class RecorderNode(Node):
             self.writer.close()
         except OSError as e:
             self.write_error = self.write_error or f'{e.strerror or e} closing {self.writer.bag_dir}'
+        if getattr(self, 'taker', None) is not None:
+            self.taker.close()
+            self.taker = None
         if getattr(self, 'ex', None) is not None:
             self.ex.shutdown(timeout_sec=0)
 
