@@ -255,9 +255,10 @@ class _Joints:
     def __init__(self, names: Tuple[str, ...]):
         self.lay = lay = layout(T_JOINTS, name=names, position=len(names))
         self.stamp = lay.packer('header.stamp.sec', 'header.stamp.nanosec')
-        self.position = lay.packer('position')
         self.read = lay.struct('header.stamp.sec', 'header.stamp.nanosec')
-        self.read_position = lay.struct('position')
+        # no positions: no leaf (an empty sequence is its count alone)
+        self.position = lay.packer('position') if names else None
+        self.read_position = lay.struct('position') if names else (struct.Struct('<'), 0)
 
 
 class _Header2:
