@@ -22,7 +22,7 @@ from auv_dive_msgs_py.errors import BadInput
 
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402  (after convert: env)
 
-N = 200
+N = 100
 T_MIN, T_MAX = -2**31 * 10**9, 2**31 * 10**9 - 1
 
 

@@ -131,9 +131,9 @@ class SimNode(Node):
                                                 q(C.ELEVATOR_CMD), raw=True)
         # the readiness statuses of the observer and MPC (ready condition, see missing())
         self.reports = {}
-        for role, topic in (('observer', C.OBSERVER_DIAGNOSTICS), ('mpc', C.MPC_DIAGNOSTICS)):
-            if role in self.roles:
-                self.create_subscription(cv.DiagnosticArray, topic, self._on_report(role), q(topic))
+        self.report_subs = [self.create_subscription(cv.DiagnosticArray, topic, self._on_report(role), q(topic))
+                            for role, topic in (('observer', C.OBSERVER_DIAGNOSTICS), ('mpc', C.MPC_DIAGNOSTICS))
+                            if role in self.roles]
         self.ex = nc.make_executor(self, 'sim_node')
         self.foreign_found = None   # a line naming a foreign participant, once one is seen
 
@@ -278,6 +278,12 @@ class SimNode(Node):
         self.foreign_found = self.foreign()
         if self.foreign_found:
             return self._refuse(self.foreign_found)
+        # The readiness statuses are read only until the run starts: the MPC sends a status
+        # every step, and reading each (a typed DiagnosticArray) cost this node ~0.1 ms a step
+        # and the MPC a reader to serve (issue 16).
+        for sub in self.report_subs:
+            self.destroy_subscription(sub)
+        self.report_subs = []
         # The scenario's setpoint, latched (the runner records it at t = 0 too).
         self.pubs[C.REFERENCE].publish(
             cv.reference_msg(0, float(self.sc.z_ref), float(np.deg2rad(self.sc.theta_ref_deg))))
