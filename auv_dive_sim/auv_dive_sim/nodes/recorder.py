@@ -5,9 +5,11 @@ CDR bytes, written by ``BagWriter``.  log_time = receive time on this node's
 clock: under ``use_sim_time`` that is the latest /clock this node received
 (so /clock(t_k) is logged at t_k), else the system clock.  publish_time =
 the DDS source timestamp rclpy reports in the MessageInfo (send time), else
-the log time.  The recorder always takes the MessageInfo and spins the
-SingleThreadedExecutor (the EventsExecutor lost samples in a loaded run, issue 16);
-in real time the source timestamps matter (the deadline misses are read from them).
+the log time.  The recorder always takes the MessageInfo, never through the
+EventsExecutor (it lost samples in a loaded run, issue 16): the topics are taken
+by a ``node.RawTaker`` (the SingleThreadedExecutor's order without its Python
+overhead), the executor serves the rest; in real time the source timestamps
+matter (the deadline misses are read from them).
 
 A message byte-identical to the previous one on the same topic is a lockstep
 retransmission (see sim_node) and is not written twice.
