@@ -311,17 +311,23 @@ def test_item4_recorder_started_late_says_so_unless_the_sim_waits(tmp_path):
     from auv_dive_msgs_py.scenario import Scenario
     from auv_dive_sim.graph.ros2_shim import run_command
 
-    params = write_params(str(tmp_path / "params.yaml"), Scenario(case=1, duration=20.0), "lockstep")
+    # The late recorder needs a run still going when it (and the echo before it) has started:
+    # 60 s of Case 1 last >= 8 s of wall time even at ~700 steps/s (20 s took ~3 s after issue 16).
+    params = {d: write_params(str(tmp_path / f"params{d:g}.yaml"), Scenario(case=1, duration=d), "lockstep")
+              for d in (20.0, 60.0)}
     env = isolated_env()
 
-    def start(pkg, exe, *p):
-        argv, e = run_command(pkg, exe, ["--ros-args", "--params-file", params, *sum((["-p", a] for a in p), [])], env)
+    def start(pkg, exe, *p, duration=20.0):
+        argv, e = run_command(pkg, exe, ["--ros-args", "--params-file", params[duration],
+                                         *sum((["-p", a] for a in p), [])], env)
         return subprocess.Popen(argv, env=e, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
     rcs = {}
     for wait_for in ("observer,mpc", "observer,mpc,recorder"):
-        procs = [start("auv_dive_sim", "sim_node", f"wait_for:={wait_for}"),
-                 start("auv_dive_observer", "observer_node"), start("auv_dive_mpc", "mpc_node")]
+        d = 60.0 if wait_for == "observer,mpc" else 20.0
+        procs = [start("auv_dive_sim", "sim_node", f"wait_for:={wait_for}", duration=d),
+                 start("auv_dive_observer", "observer_node", duration=d),
+                 start("auv_dive_mpc", "mpc_node", duration=d)]
         try:
             if wait_for == "observer,mpc":
                 # the recipe's terminals started seconds apart: the run is going when the recorder comes
@@ -330,7 +336,7 @@ def test_item4_recorder_started_late_says_so_unless_the_sim_waits(tmp_path):
             else:
                 time.sleep(5.0)
             rec = start("auv_dive_sim", "recorder", f"bag:={tmp_path / wait_for.replace(',', '_')}",
-                        "use_sim_time:=true")
+                        "use_sim_time:=true", duration=d)
             procs.append(rec)
             procs[0].wait(timeout=240)         # the sim finishes the run
             try:
