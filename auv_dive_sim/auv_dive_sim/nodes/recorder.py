@@ -5,9 +5,11 @@ CDR bytes, written by ``BagWriter``.  log_time = receive time on this node's
 clock: under ``use_sim_time`` that is the latest /clock this node received
 (so /clock(t_k) is logged at t_k), else the system clock.  publish_time =
 the DDS source timestamp rclpy reports in the MessageInfo (send time), else
-the log time.  The recorder always takes the MessageInfo and spins the
-SingleThreadedExecutor (the EventsExecutor lost samples in a loaded run, issue 16);
-in real time the source timestamps matter (the deadline misses are read from them).
+the log time.  The recorder always takes the MessageInfo, never through the
+EventsExecutor (it lost samples in a loaded run, issue 16): the topics are taken
+by a ``node.RawTaker`` (the SingleThreadedExecutor's order without its Python
+overhead), the executor serves the rest; in real time the source timestamps
+matter (the deadline misses are read from them).
 
 A message byte-identical to the previous one on the same topic is a lockstep
 retransmission (see sim_node) and is not written twice.
@@ -58,7 +60,7 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 
 from auv_dive_msgs_py import contract as C  # noqa: E402
 from auv_dive_msgs_py import convert as cv  # noqa: E402
-from auv_dive_msgs_py.bag import canonical_cdr  # noqa: E402
+from auv_dive_msgs_py import fastcdr as fc  # noqa: E402
 
 from .sim_session import OWNED_TOPICS, foreign_line  # noqa: E402
 
@@ -110,6 +112,7 @@ class RecorderNode(Node):
         self.complete_at = None
         self.first_sample_ns = None   # stamp of the first ground truth recorded (did we miss the start?)
         self.foreign = None           # a line naming a foreign participant seen on the sim's topics
+        self.subs = []   # (subscription, callback) for the RawTaker
         for name, spec in C.TOPICS.items():
             self.writer.add_topic(name, spec.type, spec.qos)
             # The contract QoS with a deep reader queue: DDS acknowledges a sample
@@ -117,8 +120,9 @@ class RecorderNode(Node):
             # the writers' keep_last 10 histories are never overrun (with depth
             # 10 here, 3 % of a 200-step lockstep run was lost in a stall).
             qos = replace(spec.qos, depth=max(spec.qos.depth, RECORDER_DEPTH))
-            self.create_subscription(C.type_class(spec.type), name, self._cb(name),
-                                     C.qos_profile(qos), raw=True)
+            cb = self._cb(name)
+            self.subs.append((self.create_subscription(C.type_class(spec.type), name, cb,
+                                                       C.qos_profile(qos), raw=True), cb))
 
     def _cb(self, topic):
         if not self.message_info:
@@ -134,11 +138,16 @@ class RecorderNode(Node):
         if self.writer.closed:
             return
         if topic == C.CLOCK and self.sim_time:
-            self.sim_ns = max(self.sim_ns, cv.clock_to_ns(deserialize_message(data, cv.Clock)))
+            try:
+                self.sim_ns = max(self.sim_ns, fc.clock_from_cdr(data))
+            except nc.BadInput as e:
+                print(f'recorder: dropped a malformed message on {topic}: {e}', file=sys.stderr)
+                return
         try:
             # rclpy leaves CDR padding uninitialised: compare and store canonical bytes,
-            # so a retransmitted sample is recognised as the copy it is.
-            data = canonical_cdr(self.types[topic], data)
+            # so a retransmitted sample is recognised as the copy it is.  What the
+            # graph's nodes send (fastcdr) is canonical already: then a few slice compares.
+            data = fc.canonical(self.types[topic], data)
         except nc.BadInput as e:
             print(f'recorder: dropped a malformed message on {topic}: {e}', file=sys.stderr)
             return
@@ -168,13 +177,26 @@ class RecorderNode(Node):
 
     def run(self, stop) -> int:
         self.ex = ex = nc.make_executor(self, 'recorder', message_info=self.message_info)
+        # The topics are taken by a RawTaker (the executor's order, without its Python
+        # overhead, issue 16); the executor serves the rest (parameter services, the
+        # sim-time clock) every 0.5 s.
+        try:
+            self.taker = nc.RawTaker(self, self.subs) if self.message_info else None
+        except (ImportError, AttributeError, TypeError, RuntimeError) as e:
+            print(f'recorder: taking messages through the executor ({type(e).__name__}: {e})',
+                  file=sys.stderr, flush=True)
+            self.taker = None
+        spin = ex.spin_once if self.taker is None else self.taker.spin_once
         t_graph = 0.0
         while not stop and self.write_error is None:
-            ex.spin_once(timeout_sec=0.05)
-            if time.monotonic() > t_graph and self.foreign is None:   # a second sim or player?
+            spin(0.05)
+            if time.monotonic() > t_graph:
                 t_graph = time.monotonic() + 0.5
-                self.foreign = foreign_line({t: self.count_publishers(t) for t in OWNED_TOPICS},
-                                            'the bag mixes two runs')
+                if self.taker is not None:
+                    ex.spin_once(timeout_sec=0)
+                if self.foreign is None:   # a second sim or player?
+                    self.foreign = foreign_line({t: self.count_publishers(t) for t in OWNED_TOPICS},
+                                                'the bag mixes two runs')
             if self.complete_at is not None:
                 short = self.shortfall()
                 if not short:
@@ -207,6 +229,9 @@ class RecorderNode(Node):
             self.writer.close()
         except OSError as e:
             self.write_error = self.write_error or f'{e.strerror or e} closing {self.writer.bag_dir}'
+        if getattr(self, 'taker', None) is not None:
+            self.taker.close()
+            self.taker = None
         if getattr(self, 'ex', None) is not None:
             self.ex.shutdown(timeout_sec=0)
 
