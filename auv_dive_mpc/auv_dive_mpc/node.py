@@ -74,8 +74,8 @@ class MpcNode(nc.AnsweringNode, Node):
         if self.load_names is not None:
             self.create_subscription(cv.JointState, C.DISTURBANCE_STATE, self._on_dist,
                                      C.qos_profile(C.DISTURBANCE_STATE), raw=True)
-        self.create_subscription(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, self._on_sim_diag,
-                                 C.qos_profile(C.SIM_DIAGNOSTICS))
+        self.sim_diag_sub = self.create_subscription(cv.DiagnosticArray, C.SIM_DIAGNOSTICS, self._on_sim_diag,
+                                                     C.qos_profile(C.SIM_DIAGNOSTICS))
         self._start_readiness_reports([self.pub, self.diag], 'auv_dive_mpc')
 
     # --- inputs: convert, hand to the session, publish what it returns -----------
@@ -133,6 +133,11 @@ class MpcNode(nc.AnsweringNode, Node):
         self._publish(self.session.on_estimate(t_ns, xhat, uncorrected, time.monotonic()))
 
     def _on_matched(self):
+        # a restarted MPC learns the command the plant holds from the sim's statuses: its
+        # reader of them must be matched before the join wait starts (up to 5 s)
+        t_end = time.monotonic() + 5.0
+        while self.sim_diag_sub.get_publisher_count() < 1 and time.monotonic() < t_end:
+            time.sleep(0.02)
         self.session.restart_join_wait(time.monotonic())
 
     # --- outputs ------------------------------------------------------------------

@@ -94,6 +94,8 @@ NODE_PARAMS = {
     'kill_pause_s': 0.3,
 }
 _LEVEL = {S.OK: cv.OK, S.WARN: cv.WARN, S.ERROR: cv.ERROR}
+#: Wall seconds a sim that refuses a run stays in the graph (see _refuse).
+FOREIGN_LINGER_S = 2.0
 
 
 class SimNode(Node):
@@ -267,6 +269,12 @@ class SimNode(Node):
     def _refuse(self, why: str) -> int:
         self._publish_diag(self.session.refusal(why))
         print(f'sim_node: {why}', file=sys.stderr, flush=True)
+        # Stay in the graph a moment, publishing nothing: the other sim polls too, and if
+        # this one vanished at once the other could miss it and run on with nodes this one
+        # fed (both runs must be refused, not just the first to look).
+        t_end = time.monotonic() + FOREIGN_LINGER_S
+        while time.monotonic() < t_end:
+            self.ex.spin_once(timeout_sec=0.05)
         return 2
 
     # --- the loops ---------------------------------------------------------------
