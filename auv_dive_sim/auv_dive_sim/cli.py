@@ -179,7 +179,17 @@ def _summary(metrics: dict) -> str:
     """One line of the headline metrics of a run."""
     d = metrics["depth"]
     st = d["settling_time_s"]
-    settle = f"settled within 0.05 m at {st:.1f} s" if st is not None else "depth never stayed within 0.05 m"
+    if st is not None:
+        settle = f"settled within 0.05 m at {st:.1f} s"
+    elif d.get("rms_after_30s_m") is not None:
+        # under waves no controller holds a 0.05 m band: say what the run did hold (issue 13)
+        settle = (f"depth RMS after 30 s {d['rms_after_30s_m']:.3f} m "
+                  f"(largest |error| {d['max_abs_after_30s_m']:.2f} m)")
+    else:
+        settle = "depth never stayed within 0.05 m"
+    surf = metrics.get("surface") or {}
+    if surf.get("min_depth_m") is not None:
+        settle += f", min depth {surf['min_depth_m']:+.2f} m, broached {surf['time_broached_s']:.2f} s"
     return (f"{settle}, final depth error {d['final_error_m']:+.3f} m, "
             f"peak elevator {metrics['elevator']['max_abs_deg']:.2f} deg, "
             f"{metrics['constraint_violations']} constraint violations")
