@@ -1,6 +1,7 @@
 """The bench result as numbers against targets, figures, bench.json and bench.md."""
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 
@@ -54,13 +55,30 @@ def _skip(e: BaseException) -> dict:
     return {"skipped": f"{type(e).__name__}: {msg}"[:300]}
 
 
-def _scaling_figure(scaling: dict, path: str) -> str:
+@contextlib.contextmanager
+def _figure(path: str, *grid, figsize):
+    """A headless matplotlib figure, laid out, saved to ``path`` at 110 dpi and closed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = plt.subplots(*grid, figsize=figsize)
+    try:
+        yield axes
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def _scaling_figure(scaling: dict, path: str) -> str:
+    with _figure(path, 1, 2, figsize=(10, 4)) as axes:
+        _scaling_axes(axes, scaling)
+    return path
+
+
+def _scaling_axes(axes, scaling: dict) -> None:
     for ax, axis in zip(axes, ("Np", "Nu")):
         rows = [r for r in scaling.get(axis, []) if "median" in r]
         x = [r[axis] for r in rows]
@@ -78,33 +96,21 @@ def _scaling_figure(scaling: dict, path: str) -> str:
             ax.set_xscale("log")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def _step_time_figure(series: dict, path: str) -> str:
     """Empirical CDFs of the per-call times (log x)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, t in series.items():
-        a = np.sort(np.asarray(t, float).ravel())
-        if a.size:
-            ax.plot(a, np.arange(1, a.size + 1) / a.size, label=f"{name} (n = {a.size})")
-    ax.set_xscale("log")
-    ax.set_xlabel("time per call [us]")
-    ax.set_ylabel("fraction of calls")
-    ax.set_title("Per-call time, recorded Case 2 states")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    with _figure(path, figsize=(7, 4)) as ax:
+        for name, t in series.items():
+            a = np.sort(np.asarray(t, float).ravel())
+            if a.size:
+                ax.plot(a, np.arange(1, a.size + 1) / a.size, label=f"{name} (n = {a.size})")
+        ax.set_xscale("log")
+        ax.set_xlabel("time per call [us]")
+        ax.set_ylabel("fraction of calls")
+        ax.set_title("Per-call time, recorded Case 2 states")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
     return path
 
 
