@@ -191,19 +191,8 @@ class SweepSpec:
     def from_flags(cls, vary=(), seeds=None, sets=(), base: "SweepSpec | None" = None) -> "SweepSpec":
         """`--vary F=V1,V2` / `--seeds` / `--set F=V` on top of `base` (a spec file): flags win."""
         spec = base or cls()
-        set_by_flag, varied_by_flag = [], []
-        for item in sets:
-            k, eq, v = item.partition("=")
-            if not eq or not k.strip():
-                raise BadInput(f"--set {item!r}: expected FIELD=VALUE")
-            spec.add_set(k, v)
-            set_by_flag.append(resolve_field(k, "--set"))
-        for item in vary:
-            k, eq, v = item.partition("=")
-            if not eq or not k.strip():
-                raise BadInput(f"--vary {item!r}: expected FIELD=V1,V2,...")
-            spec.add_vary(k, v)
-            varied_by_flag.append(resolve_field(k, "--vary"))
+        set_by_flag = [_flag_item(spec.add_set, "--set", item, "FIELD=VALUE") for item in sets]
+        varied_by_flag = [_flag_item(spec.add_vary, "--vary", item, "FIELD=V1,V2,...") for item in vary]
         both = sorted(set(set_by_flag) & set(varied_by_flag))
         if both:
             raise BadInput(f"--set and --vary both give {', '.join(both)}")
@@ -277,6 +266,15 @@ class SweepSpec:
         runs = [{**defaults, **kw} for kw in self.run_kwargs()]
         blob = json.dumps({"group_by": self.group_fields, "runs": runs}, sort_keys=True, default=repr)
         return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _flag_item(add, flag: str, item: str, form: str) -> str:
+    """``add(FIELD, VALUE)`` for one ``flag FIELD=VALUE`` item; the resolved field name."""
+    k, eq, v = item.partition("=")
+    if not eq or not k.strip():
+        raise BadInput(f"{flag} {item!r}: expected {form}")
+    add(k, v)
+    return resolve_field(k, flag)
 
 
 def load_spec_file(path: str) -> tuple:
