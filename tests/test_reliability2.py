@@ -380,7 +380,10 @@ def test_item5_report_refuses_a_non_empty_out_unless_forced(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGKILL])
 def test_item6_children_die_with_a_hung_up_or_killed_replay(tmp_path, sig):
-    p = _cli_popen("replay", GOLDEN, "--rerun", "observer", "--out", tmp_path / "rp", "--quiet")
+    # 30 s of samples: the replay (~500 steps/s) is still running when the signal comes
+    # (the 3 s golden bag was often replayed before it, and the signal met an exiting process)
+    bag = _sim_bag(tmp_path, duration=30.0)
+    p = _cli_popen("replay", bag, "--rerun", "observer", "--out", tmp_path / "rp", "--quiet")
     try:
         assert _wait(lambda: _children(p.pid), 60), "replay started no node"
         kids = _children(p.pid)

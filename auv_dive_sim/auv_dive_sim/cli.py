@@ -458,9 +458,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from .graph.procs import sigterm_as_interrupt
+
     try:
         args = build_parser().parse_args(argv)
-        return args.func(args)
+        # SIGTERM / SIGHUP stop the whole command as Ctrl-C does (exit 130, files closed),
+        # also after a graph has finished, while its results are written
+        with sigterm_as_interrupt():
+            return args.func(args)
     except BadInput as e:
         print(f"auv-dive: error: {e}", file=sys.stderr)
         return 2
