@@ -56,6 +56,7 @@ import numpy as np
 
 from auv_dive_msgs_py import contract as C
 from auv_dive_msgs_py.errors import BadInput
+from ..nodes.sim_session import READINESS_TOPICS, readiness_shortfall
 from auv_dive_msgs_py.ros_env import ensure_ros_env
 from auv_dive_msgs_py.scenario import Scenario
 
@@ -143,8 +144,7 @@ def load_plan(bag: str, rerun: str) -> ReplayPlan:
     roles = {'observer': ('observer',), 'controller': ('mpc',), 'both': ('observer', 'mpc')}[rerun]
     awaited = {'observer': (C.STATE_ESTIMATE,), 'controller': (C.ELEVATOR_CMD,),
                'both': (C.STATE_ESTIMATE, C.ELEVATOR_CMD)}[rerun]
-    outputs = awaited + tuple(d for r, d in (('observer', C.OBSERVER_DIAGNOSTICS),
-                                             ('mpc', C.MPC_DIAGNOSTICS)) if r in roles)
+    outputs = awaited + tuple(READINESS_TOPICS[r] for r in roles)
     wanted = set(need) | {C.REFERENCE, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH, C.SEA_SURFACE} | set(awaited)
     Ts_ns = sc.Ts_ns
     by_topic: Dict[str, Dict[int, bytes]] = {t: {} for t in wanted}
@@ -278,7 +278,6 @@ class _Player:
                     need.append(f'the fresh nodes subscribed to {t}')
         # and their writers must have matched every reader in the graph (discovery is
         # pairwise: the fresh observer may see this player before the fresh MPC)
-        from ..nodes.sim_session import readiness_shortfall
         roles = {_DIAG_ROLE[t] for t in self.plan.outputs if t in _DIAG_ROLE}
         topics = {t for r in self.reports.values() for t in r}
         need += readiness_shortfall(roles, self.reports, {t: self.node.count_subscribers(t) for t in topics})
@@ -597,7 +596,7 @@ def _node_faults(player, deser) -> dict:
 
 
 #: The fresh node whose readiness statuses a diagnostics topic carries.
-_DIAG_ROLE = {C.OBSERVER_DIAGNOSTICS: 'observer', C.MPC_DIAGNOSTICS: 'mpc'}
+_DIAG_ROLE = {t: r for r, t in READINESS_TOPICS.items()}
 
 
 # --- play (rerun none) -------------------------------------------------------------

@@ -134,7 +134,7 @@ class SimNode(Node):
         # the readiness statuses of the observer and MPC (ready condition, see missing())
         self.reports = {}
         self.report_subs = [self.create_subscription(cv.DiagnosticArray, topic, self._on_report(role), q(topic))
-                            for role, topic in (('observer', C.OBSERVER_DIAGNOSTICS), ('mpc', C.MPC_DIAGNOSTICS))
+                            for role, topic in S.READINESS_TOPICS.items()
                             if role in self.roles]
         self.ex = nc.make_executor(self, 'sim_node')
         self.foreign_found = None   # a line naming a foreign participant, once one is seen

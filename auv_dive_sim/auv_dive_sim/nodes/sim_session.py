@@ -119,6 +119,8 @@ def parse_roles(wait_for) -> Set[str]:
 
 #: The waited-for roles that send readiness statuses (contract.MATCHED_PREFIX).
 REPORTING_ROLES = ('observer', 'mpc')
+#: The diagnostics topic that carries each reporting role's readiness statuses.
+READINESS_TOPICS = {'observer': C.OBSERVER_DIAGNOSTICS, 'mpc': C.MPC_DIAGNOSTICS}
 
 
 def silent_roles(roles, reports: Dict[str, Dict[str, int]], waited_s: float, report_wait_s: float) -> Set[str]:
