@@ -39,7 +39,21 @@ def test_submerged_fraction_matches_quadrature():
 
 
 # --- wave loads ------------------------------------------------------------------------
-def _loads_reference(wf: WaveField, t, x, stretching="wheeler"):
+def _stretched_depth(stretching, d, eta, Hs):
+    """The kinematics depth, one strip, from the stretchings' definitions (z up: point at -d)."""
+    if stretching == "linear":
+        return max(d, 0.0)
+    if stretching == "wheeler":
+        return max(d + eta, 0.0)
+    z_up = min(-d, eta)                      # delta: a point above the surface sees the surface
+    Ds = 0.5 * Hs
+    if eta <= 0.0 or z_up <= -Ds:            # trough or below the zone: linear theory at the point
+        return -z_up
+    # Rodenbusch-Forristall: [-Ds, eta] -> [-Ds, 0.3 eta], linearly
+    return -(-Ds + (z_up + Ds) * (Ds + 0.3 * eta) / (Ds + eta))
+
+
+def _loads_reference(wf: WaveField, t, x, stretching="delta"):
     """Morison strip loads with the free surface, one component and strip at a time."""
     w, q, z, th = x
     sea = wf.sea
@@ -53,7 +67,7 @@ def _loads_reference(wf: WaveField, t, x, stretching="wheeler"):
         s = d + eta
         c = min(max(s / R, -1.0), 1.0)
         frac = 1 - (math.acos(c) - c * math.sqrt(1 - c * c)) / math.pi
-        dk = max(s, 0.0) if stretching == "wheeler" else max(d, 0.0)
+        dk = _stretched_depth(stretching, d, eta, sea.Hs)
         att = np.exp(-wf.k * dk)
         w_up = -np.sum(wf.alpha * wf.omega * att * np.sin(psi))
         a_up = -np.sum(wf.alpha * wf.omega**2 * att * np.cos(psi))
@@ -69,10 +83,11 @@ def _loads_reference(wf: WaveField, t, x, stretching="wheeler"):
     return np.array([Z, M])
 
 
-@pytest.mark.parametrize("stretching", ["wheeler", "linear"])
+@pytest.mark.parametrize("stretching", ["delta", "wheeler", "linear"])
 def test_loads_match_reference_deep_and_through_the_surface(stretching):
     wf = WaveField(SeaState(seed=3, stretching=stretching))
-    for t, x in ((1.3, [0.1, 0.02, 5.0, 0.05]), (7.9, [-0.2, -0.05, 0.1, 0.3]), (12.0, [0.0, 0.1, 0.3, -0.4])):
+    for t, x in ((1.3, [0.1, 0.02, 5.0, 0.05]), (7.9, [-0.2, -0.05, 0.1, 0.3]), (12.0, [0.0, 0.1, 0.3, -0.4]),
+                 (3.1, [0.0, 0.0, 0.2, 0.0]), (20.5, [0.1, 0.0, -0.05, 0.1])):
         got = wf.loads(t, x)
         ref = _loads_reference(wf, t, x, stretching)
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9)
@@ -304,3 +319,29 @@ def test_case2_no_flight(seed):
         # and the entry (sinking at up to 0.4 m/s while half out) pitches the nose up by
         # the Munk moment until the nose broaches again.  Kept visible, not tuned away.
         pytest.xfail(f"time broached {m['surface']['time_broached_s']:.2f} s > 0.5 s (start at z = 0)")
+
+
+def test_delta_stretching_leaves_always_wet_points_on_linear_theory():
+    """A hull held at 5 m is below delta stretching's Hs/2 zone under every crest: its loads are
+    linear theory's, bit for bit (whose mean is zero: so is the mean of a stationary flow's
+    acceleration at a fixed point).  Wheeler stretching moves those points with the
+    surface and adds a mean upward load (about -0.5 N measured): the reason delta is the default."""
+    ts = np.arange(0.0, 120.0, 0.01)
+    x = [0.0, 0.0, 5.0, 0.0]
+    fields = {st: WaveField(SeaState(seed=0, stretching=st)) for st in ("delta", "linear", "wheeler")}
+    Z = {st: np.array([wf.loads(t, x)[0] for t in ts]) for st, wf in fields.items()}
+    assert SeaState().stretching == "delta"
+    np.testing.assert_array_equal(Z["delta"], Z["linear"])
+    assert (Z["wheeler"] - Z["linear"]).mean() < -0.3
+
+
+def test_delta_stretching_under_a_crest_reaches_delta_times_eta():
+    """At a crest's surface the kinematics are linear theory's at 0.3 eta above z = 0; at the
+    bottom of the zone (Hs/2) they are unchanged; in a trough, linear theory at the point."""
+    wf = WaveField(SeaState(seed=0))
+    Ds = 0.5 * wf.sea.Hs
+    eta = np.array([0.4, 0.4, 0.4, -0.3, -0.3])
+    d = np.array([-0.4, Ds, 0.5 * (Ds - 0.4), 0.3, 0.9])
+    got = wf._kinematics_depth(d.copy(), d + eta, eta)
+    np.testing.assert_allclose(got, [-0.3 * 0.4, Ds, Ds - 0.5 * (Ds + 0.4) * (Ds + 0.12) / (Ds + 0.4), 0.3, 0.9],
+                               rtol=0, atol=1e-15)

@@ -32,7 +32,12 @@ def direct_loads(wf: WaveField, t, x):
     S = xs.size
     d = z - xs * st
     s = d + eta[:S]
-    depth = np.maximum(s if wf.sea.stretching == "wheeler" else d, 0.0)
+    if wf.sea.stretching == "delta":            # Rodenbusch-Forristall, zone Hs/2, Delta 0.3
+        Ds, e = 0.5 * wf.sea.Hs, eta[:S]
+        c = np.maximum(d, -e)
+        depth = np.where((e > 0) & (c < Ds), Ds - (Ds - c) * (Ds + 0.3 * e) / (Ds + np.where(e > 0, e, 1.0)), c)
+    else:
+        depth = np.maximum(s if wf.sea.stretching == "wheeler" else d, 0.0)
     e = np.exp(-np.outer(depth, wf.k))                                                # (S, N)
     aw, aw2 = wf.alpha * wf.omega, wf.alpha * wf.omega**2
     w_up = -(e * np.sin(psi[:S])) @ aw
@@ -55,11 +60,11 @@ def states(rng, n):
     return np.column_stack([rng.normal(0, 0.3, n), rng.normal(0, 0.2, n), z, rng.uniform(-0.6, 0.6, n)])
 
 
-SEAS = [SeaState(), SeaState(stretching="linear", beta_deg=150.0, seed=3),
+SEAS = [SeaState(), SeaState(stretching="linear", beta_deg=150.0, seed=3), SeaState(stretching="wheeler", seed=4),
         SeaState(Hs=2.0, subtract_calm_drag=False, beta_deg=0.0, seed=7), SeaState(N=17, n_strips=5, beta_deg=90.0)]
 
 
-@pytest.mark.parametrize("sea", SEAS, ids=["default", "linear_head", "hs2_following", "small_beam"])
+@pytest.mark.parametrize("sea", SEAS, ids=["default", "linear_head", "wheeler", "hs2_following", "small_beam"])
 def test_fast_loads_equal_the_references(sea):
     wf = WaveField(sea)
     rng = np.random.default_rng(11)

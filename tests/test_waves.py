@@ -64,10 +64,11 @@ def test_inertia_load_decays_as_exp_minus_kz():
     assert i2 / i1 == pytest.approx(math.exp(-k * 4.0), rel=1e-9)
 
 
-@pytest.mark.parametrize("stretching", ["linear", "wheeler"])
+@pytest.mark.parametrize("stretching", ["linear", "wheeler", "delta"])
 def test_beam_sea_single_component_closed_form(stretching):
     # beta = 90 deg: no Doppler, all strips in phase; Z = rho Cm A L alpha w^2 e^{-k d} cos(psi)
-    # with d = 5 m (linear theory) or d = 5 m + eta, the depth below the local surface (Wheeler)
+    # with d = 5 m (linear theory; delta stretching below its Hs/2 zone) or d = 5 m + eta,
+    # the depth below the local surface (Wheeler)
     sea = SeaState(N=1, Cd=0.0, beta_deg=90.0, seed=5, stretching=stretching)
     wf = WaveField(sea, U=1.51)
     a, w, k, phi = wf.alpha[0], wf.omega[0], wf.k[0], wf.phases[0]

@@ -48,16 +48,32 @@ Paper eq. (6)-(8) with errata E5 and E6 (SPEC s2):
   nose down).
 * Free surface (issue 13, ``surface.py``): the elevation eta_j(t) of the same
   components is evaluated at every strip (and at the fin), and strip j's axis
-  is s_j = d_j + eta_j below the local free surface.  The kinematics use
-  Wheeler stretching (Wheeler 1970, "Method for calculating forces produced
-  by irregular waves", J. Petroleum Technology 22(3), 359-367): the linear
-  profile between the sea bed and the mean level is stretched to the
-  instantaneous surface, z' = (z - eta) h / (h + eta), which in deep water is
-  the depth below the local surface, so the attenuation is exp(-k_i s_j)
-  with s_j clipped at 0 (a strip whose axis is out of the water but whose
-  lower part is wet sees the surface kinematics).  ``stretching="linear"``
-  keeps the kinematics of linear theory at the mean-level depth,
-  exp(-k max(d_j, 0)) (the behaviour before issue 13, for comparisons).
+  is s_j = d_j + eta_j below the local free surface (clipped at 0: a strip
+  whose axis is out of the water but whose lower part is wet sees the surface
+  kinematics).  Linear theory gives no kinematics above z = 0, so they are
+  stretched to the instantaneous surface; ``stretching`` picks how:
+
+  - ``"delta"`` (default): delta stretching (Rodenbusch & Forristall 1986,
+    "An empirical model for random directional wave kinematics near the free
+    surface", OTC 5097; DNV-RP-C205 s3.2.3).  Only a zone of depth
+    D_s = Hs/2 below the mean level is stretched: under a crest (eta > 0) the
+    column [-D_s, eta] is mapped linearly onto [-D_s, Delta eta], Delta = 0.3,
+    so the kinematics depth is d'_j = D_s - (D_s - c_j)(D_s + Delta eta_j) /
+    (D_s + eta_j) with c_j = max(d_j, -eta_j); under a trough and below the
+    zone it is linear theory at the point itself, d'_j = c_j.  A point that
+    is always wet therefore sees the Eulerian linear kinematics, whose time
+    mean is zero, as any stationary flow's acceleration at a fixed point.
+  - ``"wheeler"``: Wheeler stretching (Wheeler 1970, "Method for calculating
+    forces produced by irregular waves", J. Petroleum Technology 22(3),
+    359-367): the whole profile is stretched to the instantaneous surface,
+    z' = (z - eta) h / (h + eta), in deep water the depth below the local
+    surface, d'_j = max(s_j, 0).  It moves deep points too: at 5 m it gives
+    the load a spurious mean of about -0.5 N (upward, measured), which a
+    fixed point in a stationary flow cannot have.
+  - ``"linear"``: linear theory at the mean-level depth, d'_j = max(d_j, 0)
+    (the kinematics before issue 13, for comparisons).
+
+  The attenuation is exp(-k_i d'_j).
   Each strip's Morison load (inertia and drag) is multiplied by its wetted
   area fraction f(s_j) (``surface.submerged_fraction``): a strip above the
   local surface gets no wave load, a fully submerged one (s_j >= R) its whole
@@ -87,8 +103,13 @@ from .surface import HullStrips, submerged_fraction
 
 __all__ = ["SeaState", "WaveField", "pm_spectrum", "no_waves", "G", "STRETCHINGS"]
 
-#: Kinematics near the free surface: Wheeler stretching, or linear theory at the mean-level depth.
-STRETCHINGS = ("wheeler", "linear")
+#: Kinematics near the free surface (module docstring): delta or Wheeler stretching, or
+#: linear theory at the mean-level depth.
+STRETCHINGS = ("delta", "wheeler", "linear")
+#: Delta stretching (Rodenbusch & Forristall 1986): the crest's kinematics are those of
+#: linear theory at DELTA_STRETCH * eta, in a zone of depth Hs * STRETCH_ZONE_HS below z = 0.
+DELTA_STRETCH = 0.3
+STRETCH_ZONE_HS = 0.5
 #: Steps of the phase rotation between exact re-anchorings (WaveField._phasor).
 PHASOR_ANCHOR = 64
 
@@ -109,8 +130,8 @@ class SeaState:
     sea), Cd, Cm (Morison drag and inertia coefficients), N (components),
     seed (phases and in-bin offsets), rho (kg/m^3), n_strips (hull strips),
     energy_tail (energy fraction cut off at each end of the band),
-    subtract_calm_drag, stretching ("wheeler" | "linear", see the module
-    docstring).
+    subtract_calm_drag, stretching ("delta" | "wheeler" | "linear", see the
+    module docstring).
     """
 
     Hs: float = 0.88
@@ -123,7 +144,7 @@ class SeaState:
     n_strips: int = 20
     energy_tail: float = 1e-3
     subtract_calm_drag: bool = True
-    stretching: str = "wheeler"
+    stretching: str = "delta"
 
     def __post_init__(self):
         if self.stretching not in STRETCHINGS:
@@ -193,7 +214,8 @@ class WaveField:
         self.dx = self.strips.dx
         self.x_strips = self.strips.x
         self._R = self.strips.R
-        self._wheeler = sea.stretching == "wheeler"
+        self._stretching = sea.stretching
+        self._Ds = STRETCH_ZONE_HS * sea.Hs
         self._A = math.pi * D**2 / 4
         self._cm = sea.rho * sea.Cm * self._A          # per unit length, times a_n
         self._cd = 0.5 * sea.rho * sea.Cd * D          # per unit length, times v|v|
@@ -308,8 +330,7 @@ class WaveField:
         d = z - xs * st                                            # strip axis depth below z = 0
         s_imm = d + eta[:S]                                        # ... below the local surface
         wet = float(s_imm.min()) >= self._R
-        # Wheeler: kinematics at the depth below the local surface; linear: below z = 0
-        depth = np.maximum(s_imm if self._wheeler else d, 0.0)
+        depth = self._kinematics_depth(d, s_imm, eta[:S])
         # e^{-k_i depth_j}, (S, N): the one transcendental per (strip, component)
         att = self._att
         np.multiply(depth[:, None], self._negk_row, out=att)
@@ -339,6 +360,24 @@ class WaveField:
         if not wet:  # f(s) = 1 exactly for s >= R: skip the circle-segment fraction when all are wet
             f = f * submerged_fraction(s_imm, self._R)
         return self._Wzm @ f, eta
+
+    def _kinematics_depth(self, d: np.ndarray, s_imm: np.ndarray, eta: np.ndarray) -> np.ndarray:
+        """d'_j, the depth at which linear theory gives strip j's kinematics (module docstring).
+
+        d: strip axis depth below z = 0, s_imm = d + eta below the local surface, eta (up) there.
+        """
+        if self._stretching == "wheeler":
+            return np.maximum(s_imm, 0.0)
+        if self._stretching == "linear":
+            return np.maximum(d, 0.0)
+        c = np.maximum(d, -eta)                    # the axis, clipped at the local surface
+        Ds = self._Ds
+        crest = (eta > 0.0) & (c < Ds)             # the stretched zone under a crest
+        if not crest.any():
+            return c
+        e = eta[crest]
+        c[crest] = Ds - (Ds - c[crest]) * (Ds + DELTA_STRETCH * e) / (Ds + e)
+        return c
 
     # --- fast path: constants and the phase rotation -------------------
     def _init_fast(self) -> None:
@@ -422,8 +461,7 @@ class WaveField:
         d = z - xs * st                                            # strip axis depth below z = 0
         s_imm = d + eta[:S]                                        # ... below the local surface
         frac = submerged_fraction(s_imm, self._R)
-        # Wheeler: kinematics at the depth below the local surface; linear: below z = 0
-        depth = np.maximum(s_imm if self._wheeler else d, 0.0)
+        depth = self._kinematics_depth(d, s_imm, eta[:S])
         E = P[:, :S] * np.exp(self._negk * depth)                  # (N, S)
         Sc = self._Wva @ E                                         # (2, S): [alpha w; alpha w^2] sums
         cos_v, sin_v = Sc[0].real, Sc[0].imag                     # sum alpha w e^-kd (cos, sin) psi
