@@ -79,6 +79,7 @@ class ControllerBase:
         self.cons = ConstraintBuilder(Np, config.Nu, self.du_max, self.u_min, self.u_max, bounds,
                                       config.move_block)
         self.disturbance = None    # a disturbance.DisturbanceHook (attach_load_model)
+        self.fin = None            # a fin.FinEffectivenessEstimator (MpcNmol, config.fin_estimate)
         self.reset()
 
     def attach_load_model(self, load) -> None:
@@ -104,6 +105,15 @@ class ControllerBase:
         self.x_prev = None
         self.lam_full = np.zeros(self.cons.n_full)
         self.du_prev = None
+        if self.fin is not None:
+            self.fin.reset()
+
+    def forget_history(self) -> None:
+        """The next estimate does not follow the last one (samples were missed): drop
+        x^(k-1) and the fin estimator's sample chain; u(k-1), the warm start and F^ stay."""
+        self.x_prev = None
+        if self.fin is not None:
+            self.fin.forget_history()
 
     def set_past(self, u_prev: float, x_prev=None) -> None:
         """Replace u(k-1) and x^(k-1) without touching the warm start (replaying a record)."""
@@ -118,6 +128,8 @@ class ControllerBase:
         u = float(min(max(up, self.u_min), self.u_max)) if math.isfinite(up) else 0.0
         self.u_prev = u
         self.x_prev = None
+        if self.fin is not None:       # the held sample has no estimate: restart its chain
+            self.fin.forget_history()
         return StepResult(delta=u, iterations=0, converged=False, active_constraints=0,
                           max_violation=0.0, fallback=reason, solve_time_us=0.0, status=reason)
 
@@ -159,7 +171,11 @@ class ControllerBase:
         x = np.asarray(xhat, dtype=float).reshape(-1)
         if x.shape != (4,) or not _all_finite(x.tolist()):
             self.x_prev = None
+            if self.fin is not None:
+                self.fin.forget_history()
             return self._hold(t0, "nonfinite-state")
+        if self.fin is not None:       # F^ from x^(k) and this controller's u(k-1) (fin.py)
+            self.fin.update(x, self.u_prev)
         return self._step(x, ref, t0)
 
     def _hold(self, t0: int, reason: str) -> StepResult:

@@ -220,10 +220,10 @@ class StateBiasEstimator:
         self.b = np.zeros(2)
         self.x_prev = None
 
-    def update(self, x, u_prev) -> np.ndarray:
+    def update(self, x, u_prev, gain: float = 1.0) -> np.ndarray:
         x = np.asarray(x, float)
         if self.x_prev is not None and np.all(np.isfinite(x)) and np.isfinite(u_prev):
-            pred = self.model.step(self.x_prev, float(u_prev), self.b)
+            pred = self.model.step(self.x_prev, gain * float(u_prev), self.b)
             self.b = self.b + self.gain @ (x[:2] - pred[:2])
         self.x_prev = x.copy() if np.all(np.isfinite(x)) else None
         return self.b.copy()
@@ -231,8 +231,8 @@ class StateBiasEstimator:
 
 def build_controller(sc, **overrides):
     """(controller, StateBiasEstimator or None) of a scenario: the one builder of the
-    in-process runner and mpc_node.  The scenario's offset-free and forecast
-    choices override the tuning's (``--tuning paper`` defaults to neither)."""
+    in-process runner and mpc_node.  The scenario's offset-free, forecast and
+    fin-estimate choices override the tuning's (``--tuning paper`` defaults to none)."""
     from auv_dive_msgs_py.loadmodel import load_model_for
     from auv_dive_msgs_py.model import get_model
 
@@ -241,7 +241,8 @@ def build_controller(sc, **overrides):
     model = get_model(sc.plant, sc.Ts)
     over = {}
     if sc.controller == "mpc-nmol":
-        over = {"offset_free": sc.offset_free_on, "disturbance_forecast": sc.forecast_on}
+        over = {"offset_free": sc.offset_free_on, "disturbance_forecast": sc.forecast_on,
+                "fin_estimate": sc.fin_estimate_on}
     ctrl = make_controller(sc.controller, model, tuning=sc.tuning, **{**over, **overrides})
     load = load_model_for(sc)
     state_bias = None

@@ -92,6 +92,15 @@ class MpcNmol(ControllerBase):
         self._box_l1 = self.cons.box_l1.tolist()
         self._rate_gamma = [self.du_max] * (2 * Nu)
         self._box_rows = {}          # kept input rows (tuple) -> (rows as pairs, M, index)
+        if config.fin_estimate:      # F^ scales B in the prediction (auv_dive_msgs_py.fin)
+            from auv_dive_msgs_py.fin import FinEffectivenessEstimator
+
+            self.fin = FinEffectivenessEstimator(model)
+
+    @property
+    def fin_gain(self) -> float:
+        """F^: the prediction's input matrix is F^ B (eq. 50-51; 1 without the estimate)."""
+        return 1.0 if self.fin is None else self.fin.F
 
     @property
     def last_qp(self) -> QPInstance | None:
@@ -125,7 +134,8 @@ class MpcNmol(ControllerBase):
                 use_c = True
             v = hook.output_response(self._Abar, self._C)
             ref = hook.reference(ref)
-        pred = prediction_matrices(self._Abar, self._B, self._C, cfg.Np, cfg.Nu, c if use_c else None,
+        B = self._B if self.fin is None else self._B * self.fin.F      # F^ B (fin.py)
+        pred = prediction_matrices(self._Abar, B, self._C, cfg.Np, cfg.Nu, c if use_c else None,
                                   cfg.move_block, v)
         free = pred.Psi @ xhat + pred.Gamma * self.u_prev + pred.offset
         e = free - np.tile(ref, cfg.Np)
@@ -207,8 +217,10 @@ class MpcNmol(ControllerBase):
             if hook.use_forecast:
                 linearise_fast(self._A, G, xhat, cfg.linearisation, self._Abar, self._c)
                 v = hook.output_response(self._Abar, self._C)
-        r = [bi * up + ci for bi, ci in zip(self._Bl, c)]        # B u(k-1) + c every step
-        Xb = band.solve(xl, r)
+        fh = 1.0 if self.fin is None else self.fin.F             # F^ B (fin.py)
+        gu = up * fh
+        r = [bi * gu + ci for bi, ci in zip(self._Bl, c)]        # B u(k-1) + c every step
+        Xb = band.solve(xl, r, fh)
         if v is not None:
             for o, row in enumerate(band.rows):
                 Xb[band.nx + row::band.nx, 1] += v[o::self._p]

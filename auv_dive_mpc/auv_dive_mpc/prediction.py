@@ -230,11 +230,16 @@ class BandPrediction:
         b10.fill(-a10)
         b11.fill(-a11)
 
-    def solve(self, x0: list, forcing: list) -> np.ndarray:
+    def solve(self, x0: list, forcing: list, gain: float = 1.0) -> np.ndarray:
         """Fill R (x(0) = ``x0``, r(i) = ``forcing`` for every i, both in the model's state
-        order) and solve; returns Xb (state responses in ``order``, then the masks)."""
+        order) and solve; returns Xb (state responses in ``order``, then the masks).
+        ``gain`` scales B in the Theta columns (the input gain F^ B, auv_dive_msgs_py.fin;
+        the caller scales the B u(k-1) of ``forcing`` alike)."""
         o = self.order
-        self.theta0[:] = self.R0
+        if gain == 1.0:
+            self.theta0[:] = self.R0
+        else:
+            np.multiply(self.R0, gain, out=self.theta0)
         self.x0[:] = [x0[k] for k in o]
         self.forcing[:] = [forcing[k] for k in o]
         out, info = dtbtrs(self.ab, self.X, uplo="L", diag="U", overwrite_b=1)

@@ -208,6 +208,7 @@ class MpcSession:
             n = (t_ns - self.last_t) // self.Ts_ns - 1
             faults.append(f'estimate_gap_{n}')
             notes.append(f'{n} sample(s) without an estimate before this one (the sim held the command)')
+            self.ctrl.forget_history()     # x^(k-1) is not the previous sample's (fin.py, eq. 46)
 
     def _reference(self, t_ns: int) -> np.ndarray:
         if self.reference_at is None:
@@ -219,7 +220,7 @@ class MpcSession:
         try:
             d = self.dist.pop(t_ns, None) if self.load_names is not None else None
             if self.state_bias is not None:
-                d = self.state_bias.update(xhat, self.ctrl.u_prev)
+                d = self.state_bias.update(xhat, self.ctrl.u_prev, getattr(self.ctrl, "fin_gain", 1.0))
             self.ctrl.set_disturbance(d)
             res = self.ctrl.step(xhat, self._reference(t_ns))
             u = float(res.delta)

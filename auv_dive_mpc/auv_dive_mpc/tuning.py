@@ -44,6 +44,8 @@ class MpcConfig:
                  and the steady-state target (disturbance.py)
     disturbance_forecast  use the observer's oscillator states: the load
                  forecast over the horizon as a known input (disturbance.py)
+    fin_estimate online estimate F^ of the fin effectiveness from the outputs and
+                 the commands; F^ scales the input moves in eq. (50) (fin.py)
     qp_solver    "hildreth" (eq. 64-69) or "daqp" (exact active set)
     hildreth_max_iter, hildreth_tol   iteration cap and relative stopping tolerance
     hildreth_polish  solve eq. (62)-(63) on the active set Hildreth has found and
@@ -68,6 +70,7 @@ class MpcConfig:
     disturbance_ff: bool = False
     offset_free: bool = False
     disturbance_forecast: bool = False
+    fin_estimate: bool = False
     qp_solver: str = "hildreth"
     hildreth_max_iter: int = 500
     hildreth_tol: float = 1e-10
@@ -101,7 +104,8 @@ class MpcConfig:
             raise BadInput(f"linearisation must be one of {', '.join(LINEARISATIONS)}, got {self.linearisation!r}")
         if self.qp_solver not in QP_SOLVERS:
             raise BadInput(f"qp_solver must be one of {', '.join(QP_SOLVERS)}, got {self.qp_solver!r}")
-        for name in ("disturbance_ff", "hildreth_polish", "offset_free", "disturbance_forecast"):
+        for name in ("disturbance_ff", "hildreth_polish", "offset_free", "disturbance_forecast",
+                     "fin_estimate"):
             if not isinstance(getattr(self, name), bool):
                 raise BadInput(f"{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -130,9 +134,11 @@ PAPER = MpcConfig()
 #: offset_free: the observer's bias estimate enters the prediction and the
 #: steady-state target (issue 17; disturbance.py); without an estimate (e.g.
 #: the FOO, or a bare controller) the controller is the one above.
+#: fin_estimate: the online fin-effectiveness estimate F^ scales the input moves
+#: (issue 17, fin lift x 0.25 / 0.5; fin.py).
 DEFAULT = MpcConfig(Np=60, Nu=2, move_block=15, Tp=0.1, q_depth=0.1, q_pitch=1.0, r=10.0,
                     linearisation="affine", disturbance_ff=False, qp_solver="hildreth",
-                    hildreth_max_iter=1000, hildreth_polish=True, offset_free=True)
+                    hildreth_max_iter=1000, hildreth_polish=True, offset_free=True, fin_estimate=True)
 
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT}
 

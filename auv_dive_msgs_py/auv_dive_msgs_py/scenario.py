@@ -82,6 +82,7 @@ class Scenario:
     depth_ref_rate: float = 0.0
     disturbance: str = "none"
     offset_free: str = "auto"
+    fin_estimate: str = "auto"
     buoyancy_n: float = 0.0
     fin_scale: float = 1.0
     plant_coeffs: str = ""
@@ -119,6 +120,7 @@ class Scenario:
             object.__setattr__(self, name, in_range(name, getattr(self, name)))
         _choice("disturbance", self.disturbance, DISTURBANCES)
         _choice("offset_free", self.offset_free, OFFSET_FREE)
+        _choice("fin_estimate", self.fin_estimate, OFFSET_FREE)
         b = in_range("buoyancy_n", self.buoyancy_n)
         object.__setattr__(self, "buoyancy_n", b)
         f = in_range("fin_scale", self.fin_scale)
@@ -137,6 +139,8 @@ class Scenario:
         if self.offset_free == "on" and (self.observer == "foo" or self.controller != "mpc-nmol"):
             raise BadInput("offset_free on needs the mpc-nmol controller and an observer with a bias "
                            "model (nroo, kf-wave, nroo-wave, truth); the foo has none")
+        if self.fin_estimate == "on" and self.controller != "mpc-nmol":
+            raise BadInput("fin_estimate on applies to the mpc-nmol controller only")
         if self.duration < self.Ts:
             raise BadInput(f"duration {self.duration!r} s is shorter than one sample ({self.Ts} s)")
 
@@ -164,6 +168,14 @@ class Scenario:
             return True
         return (self.offset_free == "auto" and self.tuning == "default" and self.controller == "mpc-nmol"
                 and self.observer != "foo")
+
+    @property
+    def fin_estimate_on(self) -> bool:
+        """Online fin-effectiveness estimate in the MPC (issue 17, auv_dive_mpc/fin.py): on by
+        default with --tuning default and mpc-nmol, never implied by --tuning paper."""
+        if self.fin_estimate == "on":
+            return True
+        return self.fin_estimate == "auto" and self.tuning == "default" and self.controller == "mpc-nmol"
 
     @property
     def forecast_on(self) -> bool:

@@ -19,7 +19,42 @@ from auv_dive_msgs_py.loadmodel import load_model_for
 from auv_dive_msgs_py.model import get_model
 
 
+class FinScaledInput:
+    """An observer whose design model has the input matrix F^ B (issue 17; the estimate
+    F^ of ``auv_dive_msgs_py.fin`` from y(k) and u(k-1), the same sequence the MPC's copy
+    sees): B enters eq. (5) only as B u, so the observer is fed F^ u(k-1).  Its bias
+    then carries the constant rest, not the fin error at the present elevator.
+    Everything else is the wrapped observer's."""
+
+    def __init__(self, inner, model):
+        from auv_dive_msgs_py.fin import FinEffectivenessEstimator
+
+        self.inner = inner
+        self.fin = FinEffectivenessEstimator(model)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def reset(self, x0=None) -> None:
+        self.fin.reset()
+        self.inner.reset(x0)
+
+    def update(self, y_k, u_prev=None):
+        if u_prev is None:
+            return self.inner.update(y_k, u_prev)
+        y = np.asarray(y_k, float).reshape(-1)
+        F = self.fin.update((0.0, 0.0, y[0], y[1]), float(u_prev)) if y.shape == (2,) else self.fin.F
+        return self.inner.update(y_k, F * float(u_prev))
+
+
 def build_estimator(sc):
+    obs = _build_estimator(sc)
+    if obs is not None and getattr(sc, "fin_estimate_on", False):
+        obs = FinScaledInput(obs, get_model(sc.plant, sc.Ts))
+    return obs
+
+
+def _build_estimator(sc):
     if sc.observer == "truth":
         return None
     model = get_model(sc.plant, sc.Ts)

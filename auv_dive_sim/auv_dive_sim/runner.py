@@ -172,7 +172,7 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
                 sink.wave_estimate(t_ns, observer.load_estimate())
             log.wave_hat[k] = observer.load_estimate()
         elif state_bias is not None:
-            d = state_bias.update(xhat, u_prev)
+            d = state_bias.update(xhat, u_prev, getattr(controller, "fin_gain", 1.0))
         if sink is not None:
             sink.state_estimate(t_ns, xhat)
         if d is not None:

@@ -1,0 +1,139 @@
+"""Issue 17: the online fin-effectiveness estimate F^ (auv_dive_msgs_py.fin) and its use.
+
+* the estimator on a synthetic loop of the design model (eq. 5) with the input
+  matrix F B and a constant bias: F^ -> F (independent number: the F of the loop);
+* no excitation, no update; projection onto [0.2, 5];
+* the controller's fast path equals its reference path (build_qp) with F^ != 1;
+* --tuning paper is untouched;
+* closed loop, Case 1, remus plant, fin lift x 0.25 / 0.5: issue 17's targets.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from auv_dive_msgs_py.fin import FinEffectivenessEstimator
+from auv_dive_msgs_py.model import get_model
+
+
+def _design_loop(preset: str, F: float, b=(4.0, 0.3), T: float = 40.0, amp_deg: float = 8.0):
+    """x(k+1) = A x + g(x) + F B u + D b with a two-tone elevator and a pitch feedback; returns
+    the estimator after T s (fed x(k) and u(k-1) as the controller feeds it)."""
+    m = get_model(preset, 0.01)
+    est = FinEffectivenessEstimator(m)
+    x = np.array([0.0, 0.0, 5.0, 0.0])
+    b = np.asarray(b, float)
+    u_prev = 0.0
+    K = int(T / m.Ts)
+    for k in range(K):
+        est.update(x, u_prev)
+        t = k * m.Ts
+        # a pitch-rate/pitch feedback keeps the pitch small (the loop is open-loop unstable
+        # under the bias), plus the two-tone excitation
+        u = (x[3] + 2.0 * x[1] + math.radians(amp_deg) * (math.sin(0.7 * t) + 0.5 * math.sin(1.9 * t)))
+        x = m.A @ x + m.g(x) + F * m.B * u + m.D @ b
+        u_prev = u
+    return est
+
+
+@pytest.mark.parametrize("F", [0.25, 0.5, 2.0])
+def test_estimator_converges_on_the_paper_design_model(F):
+    # the paper model's z row is linear: the reconstruction of w, q is exact there
+    est = _design_loop("paper", F)
+    assert est.samples > 300
+    assert est.F == pytest.approx(F, rel=1e-3)
+
+
+@pytest.mark.parametrize("F", [0.25, 0.5, 2.0])
+def test_estimator_converges_on_the_remus_design_model(F):
+    # remus: w from the kinematics of eq. (1) (sin/cos), the loop's z row is Euler-linear:
+    # a small reconstruction error at these pitch angles
+    est = _design_loop("remus", F)
+    assert est.F == pytest.approx(F, rel=0.05)
+
+
+def test_no_excitation_no_update_and_projection():
+    m = get_model("remus", 0.01)
+    est = FinEffectivenessEstimator(m)
+    x = np.array([0.0, 0.0, 5.0, 0.0])
+    for _ in range(3000):                       # a held elevator: F^ stays 1, no sample taken
+        est.update(x, 0.05)
+        x = m.A @ x + m.g(x) + 0.3 * m.B * 0.05
+    assert est.F == 1.0 and est.samples == 0
+    assert _design_loop("paper", 0.05).F == pytest.approx(0.2)     # projected onto [0.2, 5]
+
+
+def test_estimator_skips_the_surface_and_non_finite_samples():
+    est = _design_loop("paper", 0.5, T=1.0)
+    F0, n0 = est.F, est.samples
+    est.update([0.0, 0.0, float("nan"), 0.0], 0.0)       # breaks the chain, no crash
+    assert est.F == F0 and est.samples == n0
+    m = get_model("paper", 0.01)
+    near = FinEffectivenessEstimator(m)
+    x = np.array([0.0, 0.0, 0.2, 0.0])                     # fin near the surface: no update
+    for k in range(2000):
+        u = 0.05 * math.sin(0.7 * k * 0.01)
+        near.update(x, u)
+    assert near.samples == 0 and near.F == 1.0
+
+
+def test_fast_path_equals_reference_path_with_a_fin_gain():
+    """Theta and the free response with F^ B (band solve, gain) == prediction_matrices with F^ B."""
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_mpc.disturbance import build_controller
+
+    sc = Scenario(case=1, fin_scale=0.5)
+    cs = [build_controller(sc)[0] for _ in range(2)]
+    cs[1].reference = True
+    rng = np.random.default_rng(3)
+    for c in cs:
+        c.fin.F = 0.4
+        c.fin.update = lambda x, u: 0.4            # hold F^ fixed for the comparison
+        c.set_disturbance(np.array([3.0, 0.2]))
+    ref = np.array([5.0, 0.0])
+    for _ in range(20):
+        x = np.array([0.1, 0.02, 4.0, 0.05]) + rng.normal(0, [0.1, 0.02, 0.5, 0.05])
+        u = float(rng.uniform(-0.2, 0.2))
+        out = []
+        for c in cs:
+            c.set_past(u)
+            out.append(c.step(x, ref).delta)
+        assert out[0] == pytest.approx(out[1], abs=1e-9)
+
+
+def test_paper_tuning_has_no_fin_estimate():
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_mpc import make_controller
+    from auv_dive_mpc.tuning import DEFAULT, PAPER, MpcConfig
+
+    assert PAPER == MpcConfig() and not PAPER.fin_estimate and DEFAULT.fin_estimate
+    assert not Scenario(tuning="paper").fin_estimate_on
+    assert Scenario().fin_estimate_on and not Scenario(fin_estimate="off").fin_estimate_on
+    assert make_controller("mpc-nmol", get_model("paper", 0.01), tuning="paper").fin is None
+
+
+def _targets(obs: str, F: float):
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_sim.runner import simulate
+
+    log = simulate(Scenario(case=1, observer=obs, fin_scale=F, duration=60.0))
+    z, t = log.x[:, 2], log.t
+    rate = np.abs(np.diff(log.delta)) / log.scenario.Ts
+    return (float(z[-1] - 5.0), float(np.max(np.abs(z[t >= 40.0] - 5.0))),
+            float(np.rad2deg(np.max(np.abs(log.x[:, 3])))), float(np.rad2deg(np.max(np.abs(log.delta)))),
+            float(np.rad2deg(np.max(rate))))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("obs", ["nroo", "truth"])
+@pytest.mark.parametrize("F", [0.25, 0.5])
+def test_fin_lift_error_meets_issue17_targets(obs, F):
+    """Case 1, remus plant, 60 s (~3 s a run): |z(60) - 5| <= 0.05 m, |z - 5| <= 0.3 m
+    after 40 s, |pitch| <= 45 deg, elevator within 30 deg and 5 deg/s.
+    (Without the estimate, NROO fin x 0.25: +0.211 / 0.618 m; x 0.5: +0.238 / 0.266 m.)"""
+    z60, e40, pitch, el, rate = _targets(obs, F)
+    assert abs(z60) <= 0.05, z60
+    assert e40 <= 0.3, e40
+    assert pitch <= 45.0 and el <= 30.0 + 1e-9 and rate <= 5.0 + 1e-6
