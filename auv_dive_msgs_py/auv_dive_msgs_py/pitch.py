@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import BadInput
 
-__all__ = ['pitch_to_quaternion', 'quaternion_to_pitch', 'pitch_as_transported']
+__all__ = ['pitch_to_quaternion', 'quaternion_to_pitch', 'pitch_as_transported', 'transported_float']
 
 
 def pitch_to_quaternion(theta: float) -> Tuple[float, float, float, float]:
@@ -59,14 +59,35 @@ def quaternion_to_pitch(x: float, y: float, z: float, w: float) -> float:
     return theta  # a quaternion not built by pitch_to_quaternion
 
 
+def transported_float(theta) -> float:
+    """``quaternion_to_pitch(*pitch_to_quaternion(theta))`` for one number, the common case inline.
+
+    A finite theta gives the quaternion (0, sin h, 0, cos h), h = theta / 2; when
+    cos h > 0 and 2 atan2(sin h, cos h) re-encodes to that quaternion bitwise,
+    quaternion_to_pitch returns exactly that angle (no flip, no neighbour search),
+    so it is returned here without the general decoder's checks (the runner calls
+    this twice a step).  Everything else goes through the general pair.
+    """
+    th = float(theta)
+    h = 0.5 * th
+    if -1e300 < h < 1e300:          # finite (math.sin raises on inf; NaN fails the test)
+        y, w = math.sin(h), math.cos(h)
+        if w > 0.0:
+            out = 2.0 * math.atan2(y, w)
+            h2 = 0.5 * out
+            if math.sin(h2) == y and math.cos(h2) == w:
+                return out
+    return quaternion_to_pitch(*pitch_to_quaternion(th))
+
+
 def pitch_as_transported(theta):
     """theta after pitch_to_quaternion -> quaternion_to_pitch (scalar or array).
 
     Use it in an in-process run wherever a graph run sends pitch as a
     quaternion, so both runs see the same double.
     """
-    if np.ndim(theta) == 0:
-        return quaternion_to_pitch(*pitch_to_quaternion(theta))
+    if type(theta) is float or np.ndim(theta) == 0:
+        return transported_float(theta)
     a = np.asarray(theta, dtype=np.float64)
     return np.array([quaternion_to_pitch(*pitch_to_quaternion(t)) for t in a.ravel()]
                     ).reshape(a.shape)

@@ -10,11 +10,13 @@ z1^(0) = 0, so chi(0) = -G y(0) and x^(0) = T^-1 [0; y(0)].
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from auv_dive_msgs_py.errors import BadInput
 
-from .base import DIVERGENCE_SQ, ObserverBase
+from .base import DIVERGENCE_SQ, Y_ABS_MAX, ObserverBase
 from .transform import Partition, partition
 
 
@@ -46,19 +48,93 @@ class NROO(ObserverBase):
         self.H_chi = Tinv1.copy()
         self.H_y = Tinv1 @ G + Tinv2
         self._r = r
+        # the float path of ``update`` (issue 16): the rows of (38) and (39) as tuples
+        self._rows38 = [(tuple(self.Phi[i].tolist()), tuple(self.Gam_y[i].tolist()), float(self.Gam_u[i]),
+                         float(self.Gam_g[i, 0]), float(self.Gam_g[i, 1])) for i in range(r)]
+        # (39) by its nonzero entries only (T^-1 is mostly a selection; an exact zero term adds nothing)
+        self._rows39 = [(tuple((j, c) for j, c in enumerate(self.H_chi[i].tolist()) if c != 0.0),
+                         tuple((j, c) for j, c in enumerate(self.H_y[i].tolist()) if c != 0.0))
+                        for i in range(self.H_chi.shape[0])]
         super().__init__(model)
 
     def reset(self, x0=None) -> None:
         super().reset(x0)
         self._chi = np.zeros(self._r)
         self._y_prev = np.zeros(self.p)
+        # chi, y(k-1) and x^ as lists: the state of both paths (update_reference forms its arrays)
+        self._chi_l, self._y_prev_l, self._xhat_l = [0.0] * self._r, [0.0] * self.p, [0.0] * self.n
 
     @property
     def chi(self) -> np.ndarray:
-        return self._chi.copy()
+        return np.array(self._chi_l)
 
     def update(self, y_k, u_prev=None) -> np.ndarray:
         """Estimate x^(k) from y(k) and the command applied over [t_{k-1}, t_k)."""
+        if self._started:
+            xh = self._update_floats(y_k, u_prev)
+            if xh is not None:
+                return xh
+        return self.update_reference(y_k, u_prev)
+
+    def _update_floats(self, y_k, u_prev):
+        """``update_reference`` for a started observer and a sample without faults, on
+        Python floats (r = n - p = 4 here: numpy's per-call cost is most of the
+        update at this size).  Each matrix-vector product of (38)-(39) is summed
+        left to right, then the terms are added in the order of the reference.
+        None: anything unusual (non-finite or out-of-range y, non-finite u,
+        divergence); the reference path then decides the sample from the
+        unchanged state."""
+        if type(y_k) is not np.ndarray or y_k.shape != (self.p,):
+            return None
+        yl = y_k.tolist()
+        for v in yl:
+            if not -Y_ABS_MAX <= v <= Y_ABS_MAX:      # NaN fails too
+                return None
+        if u_prev is None:
+            u = self._u_hold
+        else:
+            try:
+                u = float(u_prev)
+            except (TypeError, ValueError):
+                return None
+            if not math.isfinite(u):
+                return None
+        xl = self._xhat_l
+        g1, g2 = self._g(xl[0], xl[1])
+        chi, yp = self._chi_l, self._y_prev_l
+        new = []
+        for phi, gy, gu, gg1, gg2 in self._rows38:
+            a = 0.0
+            for c, v in zip(phi, chi):
+                a += c * v
+            b = 0.0
+            for c, v in zip(gy, yp):
+                b += c * v
+            new.append((((a + b) + gu * u) + gg1 * g1) + gg2 * g2)
+        xh = []
+        sq = 0.0
+        for hc, hy in self._rows39:
+            a = 0.0
+            for j, c in hc:
+                a += c * new[j]
+            b = 0.0
+            for j, c in hy:
+                b += c * yl[j]
+            x = a + b
+            sq += x * x
+            xh.append(x)
+        if not sq < DIVERGENCE_SQ:
+            return None
+        self._u_hold = u
+        self._chi_l, self._y_prev_l, self._xhat_l = new, yl, xh
+        self._xhat = xa = np.array(xh)
+        self.last_fault = None
+        return xa.copy()
+
+    def update_reference(self, y_k, u_prev=None) -> np.ndarray:
+        """``update`` on numpy arrays (the reference of the float path, and its fallback)."""
+        # the lists are the state both paths keep (the float path does not form arrays)
+        self._chi, self._y_prev = np.array(self._chi_l), np.array(self._y_prev_l)
         y, u, faults = self._read(y_k, u_prev)
         if not self._started:
             if y is None:
@@ -88,6 +164,7 @@ class NROO(ObserverBase):
             xh = self.H_chi @ self._chi + self.H_y @ y
         self._xhat = xh
         self._y_prev = y
+        self._chi_l, self._y_prev_l, self._xhat_l = self._chi.tolist(), y.tolist(), xh.tolist()
         self.last_fault = ",".join(faults) if faults else None
         self.n_faults += bool(faults)
         return self._xhat.copy()

@@ -139,7 +139,7 @@ class AugmentedNroo:
 
     def update(self, y_k, u_prev=None) -> np.ndarray:
         xa = self.core.update(y_k, u_prev)
-        return xa[self.aug.ib].copy()
+        return xa[self.aug.ib]            # an index array: already a copy
 
     @property
     def xhat(self) -> np.ndarray:

@@ -141,36 +141,46 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
         sink.reference(0, ref)
     # Pitch travels as a quaternion between nodes; give the in-process loop the
     # same doubles a graph run sees so the two runs stay bit-identical.
-    from auv_dive_msgs_py.pitch import pitch_as_transported
+    from auv_dive_msgs_py.pitch import transported_float
 
     # A user's plant without a free surface (no sea_surface_z) reports the mean surface.
     sea_z = getattr(plant, "sea_surface_z", lambda: 0.0)
+    # The per-step work is a few us of numpy calls on 2- and 4-vectors, so the loop
+    # keeps bound methods and the log's rows in locals and writes each sample once
+    # (issue 16: the bookkeeping was a third of a step).
+    measure, plant_step, ctrl_step, set_dist = sensors.measure, plant.step, controller.step, controller.set_disturbance
+    obs_update = None if observer is None else observer.update
+    ramped = sc.depth_ref_rate > 0
+    Lx, Ly, Lxh, Lcmd, Ldelta, Lwave = log.x, log.y, log.xhat, log.delta_cmd, log.delta, log.wave
+    Lsolve, Lit, Lconv, Lviol, Lsea, Lzref = (log.solve_time_us, log.qp_iterations, log.converged,
+                                             log.max_violation, log.sea_surface, log.z_ref_used)
     u_prev = 0.0
     for k in range(K):
         t_ns = k * Ts_ns
         x = plant.x
         z_sea = sea_z()  # the free surface over the CB at t_k
-        y = sensors.measure(x)
-        y[1] = pitch_as_transported(y[1])
+        y = measure(x)
+        y[1] = transported_float(y[1])
         if sink is not None:
             sink.clock(t_ns)
             sink.measurement(t_ns, y, sensors.covariance)
             sink.ground_truth(t_ns, x)
             sink.sea_surface(t_ns, z_sea)
-        if observer is None:
+        if obs_update is None:
             xhat = x.copy()
             fault = None
         else:
-            xhat = np.array(observer.update(y, u_prev), float)
+            xhat = np.array(obs_update(y, u_prev), float)
             fault = getattr(observer, "last_fault", None)
-        xhat[3] = pitch_as_transported(xhat[3])
+        xhat[3] = transported_float(xhat[3])
         d = None
         if has_load:
             d = observer.d
+            w_hat = observer.load_estimate()
             if sink is not None:
                 sink.disturbance_state(t_ns, observer.load_model.names, d)
-                sink.wave_estimate(t_ns, observer.load_estimate())
-            log.wave_hat[k] = observer.load_estimate()
+                sink.wave_estimate(t_ns, w_hat)
+            log.wave_hat[k] = w_hat
         elif state_bias is not None:
             d = state_bias.update(xhat, u_prev)
         if sink is not None:
@@ -179,28 +189,28 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
             if log.dist is None:
                 log.dist = np.full((K, len(d)), np.nan)
             log.dist[k] = d
-        controller.set_disturbance(d)
-        ref_k = ref if sc.depth_ref_rate <= 0 else np.array([sc.depth_reference(k * sc.Ts), ref[1]])
-        res = controller.step(xhat, ref_k)
+        set_dist(d)
+        ref_k = np.array([sc.depth_reference(k * sc.Ts), ref[1]]) if ramped else ref
+        res = ctrl_step(xhat, ref_k)
         u = float(res.delta)
         if sink is not None:
             sink.elevator_cmd(t_ns, u)
             sink.mpc_diagnostics(t_ns, res)
-        plant.step(u)
+        plant_step(u)
         if sink is not None:
             sink.wave_wrench(t_ns, plant.last_wave)
-        log.x[k] = x
-        log.sea_surface[k] = z_sea
-        log.z_ref_used[k] = ref_k[0]
-        log.y[k] = y
-        log.xhat[k] = xhat
-        log.delta_cmd[k] = u
-        log.delta[k] = plant.delta
-        log.wave[k] = plant.last_wave
-        log.solve_time_us[k] = res.solve_time_us
-        log.qp_iterations[k] = res.iterations
-        log.converged[k] = bool(res.converged)
-        log.max_violation[k] = res.max_violation
+        Lx[k] = x
+        Lsea[k] = z_sea
+        Lzref[k] = ref_k[0]
+        Ly[k] = y
+        Lxh[k] = xhat
+        Lcmd[k] = u
+        Ldelta[k] = plant.delta
+        Lwave[k] = plant.last_wave
+        Lsolve[k] = res.solve_time_us
+        Lit[k] = res.iterations
+        Lconv[k] = res.converged
+        Lviol[k] = res.max_violation
         if res.fallback:
             log.fallback.append((k, res.fallback))
         if fault:
