@@ -84,6 +84,10 @@ from auv_dive_msgs_py.model import DELTA_MAX_RAD, DELTA_RATE_MAX_RAD_S, PRESETS,
 from .surface import N_STRIPS, HullStrips, submerged_fraction, wetted_first_moment
 from .waves import SeaState, WaveField
 
+# ufunc reductions without the Python wrappers of np.sum / ndarray.min (same results)
+_sum = np.add.reduce
+_min = np.minimum.reduce
+
 __all__ = ["make_plant", "PaperPlant", "RemusPlant", "DEFAULT_MAX_ANGLE", "DEFAULT_MAX_RATE"]
 
 #: Elevator limits of the paper (s5.2): |delta| <= 30 deg, |d delta/dt| <= 5 deg/s.
@@ -233,6 +237,7 @@ class RemusPlant(_Plant):
         self._eta0 = np.zeros(self.strips.n + 1)
         # the deep test of _advance: R plus 1e-9 m, far above the rounding of s_j (~1e-15 m)
         self._pmax = float(np.max(np.abs(self.strips.points)))
+        self._points = self.strips.points
         self._R_margin = self.strips.R + 1e-9
         self._Bj = self.B / self.strips.n                          # buoyancy per strip, fully wet
         self._area = math.pi * self.strips.R ** 2
@@ -256,14 +261,17 @@ class RemusPlant(_Plant):
             return self._WB * math.cos(th), self._Ms * math.sin(th) + self._Mc * math.cos(th)
         return self._partial_hs(s, th)
 
-    def _partial_hs(self, s, th):
+    def _partial_hs(self, s, th, f=None):
+        """Hydrostatics of the strips at s (``f``: their wetted fractions, if already known)."""
         c = self.coeffs
         R = self.strips.R
-        f = submerged_fraction(s, R)
-        B = self._Bj * float(np.sum(f))
+        if f is None:
+            f = submerged_fraction(s, R)
+        # np.add.reduce is np.sum without its Python wrapper (the same pairwise sum)
+        B = self._Bj * float(_sum(f))
         Bx = self._Bj * float(f @ self.strips.x)
         # centroid of the wetted segment below the axis: first moment / full area
-        Bz = self._Bj * float(np.sum(wetted_first_moment(s, R))) / self._area
+        Bz = self._Bj * float(_sum(wetted_first_moment(s, R))) / self._area
         st, ct = math.sin(th), math.cos(th)
         return ((self.W - B) * ct,
                 -(c.zg * self.W - c.zb * B - Bz) * st - (c.xg * self.W - c.xb * B - Bx) * ct)
@@ -334,7 +342,7 @@ class RemusPlant(_Plant):
             Zw, Mw = float(wave[0]), float(wave[1])
             # min_j s_j >= z - max|x_j| |sin theta| + min eta: above R (with room for the rounding
             # of s_j) every strip and the fin are under, without forming s
-            lo = float(eta.min()) - self._R_margin
+            lo = float(_min(eta)) - self._R_margin
             a1, b1, c1, d1 = f(w, q, z, th, delta, Zw, Mw, wave, eta, lo)
             a2, b2, c2, d2 = f(w + h2 * a1, q + h2 * b1, z + h2 * c1, th + h2 * d1, delta, Zw, Mw, wave, eta, lo)
             a3, b3, c3, d3 = f(w + h2 * a2, q + h2 * b2, z + h2 * c2, th + h2 * d2, delta, Zw, Mw, wave, eta, lo)
@@ -351,15 +359,33 @@ class RemusPlant(_Plant):
         ``lo``: min(eta) - R - a rounding margin (see ``_advance``)."""
         st, ct = math.sin(th), math.cos(th)
         if z - self._pmax * abs(st) + lo < 0.0:   # near the surface: decide on s itself
-            s = self.strips.immersion(z, th, eta)
-            if not float(s.min()) >= self.strips.R:   # HullStrips.fully_submerged
-                return tuple(self._rhs_surface(np.array([w, q, z, th]), delta, wave, s).tolist())
+            s = z - self._points * st + eta       # HullStrips.immersion
+            if not _min(s) >= self.strips.R:       # HullStrips.fully_submerged
+                return self._rhs_surface_floats(w, q, th, st, ct, delta, Zw, Mw, s)
         Fz = (self._n11 * w + self._n12 * q + self._Zww * w * abs(w)
               + self._WB * ct + self._Zd * delta + Zw)
         Fm = (self._n21 * w + self._n22 * q + self._Mqq * q * abs(q) - self._mzg * w * q
               + self._Ms * st + self._Mc * ct + self._Md * delta + Mw)
         m00, m01, m10, m11 = self._Minv_f
         return (m00 * Fz + m01 * Fm, m10 * Fz + m11 * Fm, w * ct - self.U * st, q)
+
+    def _rhs_surface_floats(self, w, q, th, st, ct, delta, Zw, Mw, s):
+        """``_rhs_surface`` on floats with the same operations in the same order (bit for
+        bit): the fractions of the strips and the fin from one call, reused by the
+        hydrostatics, and the 2x2 solve in Python floats."""
+        f_all = submerged_fraction(s, self.strips.R)
+        f = f_all[:-1]
+        f_fin = float(f_all[-1])
+        F0, F1, F2, F3 = (self._wp @ f).tolist()
+        Zhs, Mhs = self._partial_hs(s[:-1], th, f)
+        r, a = self._rigid, self._added
+        m11, m12, m21, m22 = r[0] + a[0] * F0, r[1] + a[1] * F1, r[2] + a[2] * F1, r[3] + a[3] * F2
+        Fz = (F0 * self._ZuwU * w + (self._mU + F1 * self._Zuq) * q + F0 * self._Zww * w * abs(w)
+              + Zhs + f_fin * self._Zd * delta + Zw)
+        Fm = (F1 * self._MuwU * w + (F2 * self._Muq - self._mxgU) * q + F3 * self._Mqq * q * abs(q)
+              - self._mzg * w * q + Mhs + f_fin * self._Md * delta + Mw)
+        det = m11 * m22 - m12 * m21
+        return ((m22 * Fz - m12 * Fm) / det, (m11 * Fm - m21 * Fz) / det, w * ct - self.U * st, q)
 
     def _advance_per_stage(self, x, t, delta):
         """RK4 on numpy arrays (the reference of ``_advance``); wave_hold False re-evaluates the

@@ -47,7 +47,8 @@ N_STRIPS = 20
 
 def submerged_fraction(s, R: float) -> np.ndarray:
     """Wetted area fraction of a circle of radius R whose centre is s below the water line."""
-    c = np.clip(np.asarray(s, float) / R, -1.0, 1.0)
+    # np.minimum/np.maximum: the values of np.clip (NaN too) without its Python-level dispatch
+    c = np.minimum(np.maximum(np.asarray(s, float) / R, -1.0), 1.0)
     return 1.0 - (np.arccos(c) - c * np.sqrt(1.0 - c * c)) / math.pi
 
 

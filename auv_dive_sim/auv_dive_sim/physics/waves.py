@@ -91,6 +91,8 @@ __all__ = ["SeaState", "WaveField", "pm_spectrum", "no_waves", "G", "STRETCHINGS
 STRETCHINGS = ("wheeler", "linear")
 #: Steps of the phase rotation between exact re-anchorings (WaveField._phasor).
 PHASOR_ANCHOR = 64
+# the ufunc reduction: ndarray.min() adds a Python wrapper
+_min = np.minimum.reduce
 
 
 def _finite(name: str, value, *, lo: float | None = None, lo_open: bool = False) -> float:
@@ -295,19 +297,15 @@ class WaveField:
         w, q, z, theta = float(x[0]), float(x[1]), float(x[2]), float(x[3])
         st, ct = math.sin(theta), math.cos(theta)
         N, S = self.omega.size, self.x_strips.size
-        cs = self._cs
-        ph = self._phasor(float(t))
-        # cs = [[cos psi0, sin psi0], [sin psi0, cos psi0]], psi0 = w_e t + phi (the phase at body x = 0)
-        cs[0, :N] = ph.real
-        cs[0, N:] = ph.imag
-        cs[1, :N] = ph.imag
-        cs[1, N:] = ph.real
-        # eta_j = sum alpha Re(e^{i psi0} e^{-i k x_j cos beta}) = sum alpha (c Cx - s Sx)
-        eta = self._CSx @ (self._alpha_pm * cs[0])                  # (S + 1,)
+        # the phasor e^{i psi0}, psi0 = w_e t + phi (the phase at body x = 0), as floats in its own
+        # memory: phv = [c_0, s_0, c_1, s_1, ..] (c, s = cos, sin psi0), no copies
+        phv = self._phasor(float(t)).view(np.float64)
+        # eta_j = sum alpha Re(e^{i psi0} e^{-i k x_j cos beta}) = sum alpha (c Cx - s Sx): one product
+        eta = self._Heta @ phv                                     # (S + 1,)
         xs = self.x_strips
         d = z - xs * st                                            # strip axis depth below z = 0
         s_imm = d + eta[:S]                                        # ... below the local surface
-        wet = float(s_imm.min()) >= self._R
+        wet = _min(s_imm) >= self._R
         # Wheeler: kinematics at the depth below the local surface; linear: below z = 0
         depth = np.maximum(s_imm if self._wheeler else d, 0.0)
         # e^{-k_i depth_j}, (S, N): the one transcendental per (strip, component)
@@ -315,27 +313,24 @@ class WaveField:
         np.multiply(depth[:, None], self._negk_row, out=att)
         np.exp(att, out=att)
         # sum_i W_i e^{i psi0_i} (Cx + i Sx)_ji e^-kd_ji, re and im, for W = alpha w, alpha w^2:
-        # R = (Cx e^-kd) Vc^T + (Sx e^-kd) Vs^T with the rows of Vc, Vs as in _init_fast
-        KC, KS = self._KC, self._KS
-        np.multiply(self._CxT, att, out=KC)
-        np.multiply(self._SxT, att, out=KS)
-        Vc, Vs = self._Vc, self._Vs
-        np.multiply(self._Wc, cs[0], out=self._Vc4)
-        np.multiply(self._Ws, cs[1], out=self._Vs4)
-        R = KC @ Vc.T                                              # (S, 4)
-        R += KS @ Vs.T
-        R = R.T                                                    # rows: cos_v, sin_v, cos_a, sin_a
+        # R = [Cx e^-kd | Sx e^-kd] [Vc | Vs]^T with the rows of Vc, Vs as in _init_fast
+        np.multiply(self._CxT, att, out=self._KC)
+        np.multiply(self._SxT, att, out=self._KS)
+        np.multiply(self._W4, phv.reshape(N, 2).T[self._cs_pick], out=self._V4)
+        R = self._K @ self._VT.T                                   # (S, 4): cos_v, sin_v, cos_a, sin_a
         hb = self.cos_beta * st
         # w_up = -sin_v, a_up = -cos_a, u = cos_v, u_dot = -sin_a: the body z (down) components
-        # v_n = -w_up ct + u hb and a_n = -a_up ct + u_dot hb, with the negations folded in (exact)
-        v_n = R[1] * ct + R[0] * hb
-        a_n = R[2] * ct - R[3] * hb
+        # v_n = -w_up ct + u hb and a_n = -a_up ct + u_dot hb, with the negations folded in, and
+        # the inertia coefficient rho Cm A on a_n: one (2 x 4) (4 x S) product gives [v_n; Cm rho A a_n]
+        cm = self._cm
+        va = np.array([[hb, ct, 0.0, 0.0], [0.0, 0.0, cm * ct, -cm * hb]]) @ R.T
         v_s = w - xs * q
-        v_rel = v_n - v_s
+        v_rel = va[0] - v_s
         drag = v_rel * np.abs(v_rel)
         if self.sea.subtract_calm_drag:
             drag += v_s * np.abs(v_s)
-        f = self._cm * a_n + self._cd * drag
+        drag *= self._cd
+        f = va[1] + drag
         if not wet:  # f(s) = 1 exactly for s >= R: skip the circle-segment fraction when all are wet
             f = f * submerged_fraction(s_imm, self._R)
         return self._Wzm @ f, eta
@@ -345,26 +340,27 @@ class WaveField:
         """Constants of ``loads_and_surface`` (everything that does not depend on (t, x))."""
         N, S = self.omega.size, self.strips.n
         Cx, Sx = self._Ex.real, self._Ex.imag                      # cos, sin of -k x cos(beta), (N, S + 1)
-        self._CSx = np.ascontiguousarray(np.hstack([Cx.T, Sx.T]))  # (S + 1, 2N)
-        self._alpha_pm = np.concatenate([self.alpha, -self.alpha])
+        # eta = Heta @ [c_0, s_0, c_1, s_1, ..]: columns 2i, 2i + 1 hold alpha_i Cx_i, -alpha_i Sx_i
+        H = np.empty((S + 1, N, 2))
+        H[:, :, 0] = (self.alpha[:, None] * Cx).T
+        H[:, :, 1] = (-self.alpha[:, None] * Sx).T
+        self._Heta = H.reshape(S + 1, 2 * N)
+        self._negk_row = -self.k
+        # K = [Cx^T e^-kd | Sx^T e^-kd], (S, 2N), written by halves
         self._CxT = np.ascontiguousarray(Cx[:, :S].T)              # (S, N)
         self._SxT = np.ascontiguousarray(Sx[:, :S].T)
-        self._negk_row = -self.k
-        Wv, Wa = self._Wva
-        # with cs = [[c, s], [s, c]] (c, s = cos, sin psi0, length 2N each row):
-        # Vc = Wc * [c, s] gives rows [Wv c, Wv s, Wa c, Wa s] (as 4 x N),
-        # Vs = Ws * [s, c] gives rows [-Wv s, Wv c, -Wa s, Wa c]
-        # so R[:, 0] = sum Wv Re(e^{i psi}) e^-kd, R[:, 1] its Im, R[:, 2], R[:, 3] the same for Wa
-        self._Wc = np.concatenate([Wv, Wv, Wa, Wa]).reshape(2, 2 * N)
-        self._Ws = np.concatenate([-Wv, Wv, -Wa, Wa]).reshape(2, 2 * N)
-        self._cs = np.empty((2, 2 * N))
         self._att = np.empty((S, N))
-        self._KC = np.empty((S, N))
-        self._KS = np.empty((S, N))
-        self._Vc4 = np.empty((2, 2 * N))
-        self._Vs4 = np.empty((2, 2 * N))
-        self._Vc = self._Vc4.reshape(4, N)
-        self._Vs = self._Vs4.reshape(4, N)
+        self._K = np.empty((S, 2 * N))
+        self._KC, self._KS = self._K[:, :N], self._K[:, N:]
+        # V^T = [Vc | Vs] (4, 2N) with the rows of Vc [Wv c, Wv s, Wa c, Wa s] and of
+        # Vs [-Wv s, Wv c, -Wa s, Wa c]: as V4[v/a, cos/sin, c/s half, i] = W4 * [c; s][pick]
+        # (pick = (cos/sin + half) mod 2), so R[:, 0] = sum Wv Re(e^{i psi}) e^-kd, R[:, 1] its Im,
+        # R[:, 2], R[:, 3] the same for Wa
+        Wv, Wa = self._Wva
+        self._W4 = np.array([[[Wv, -Wv], [Wv, Wv]], [[Wa, -Wa], [Wa, Wa]]])     # (2, 2, 2, N)
+        self._cs_pick = np.array([[0, 1], [1, 0]], dtype=np.intp)
+        self._V4 = np.empty((2, 2, 2, N))
+        self._VT = self._V4.reshape(4, 2 * N)
         self._ph_t = math.nan      # time of the cached phasor
         self._ph = None
         self._ph_t0 = math.nan     # anchor time (exact trig) and steps since it
