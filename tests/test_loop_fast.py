@@ -97,3 +97,28 @@ def test_nroo_float_update_hands_faults_to_the_reference(bad):
         assert fast.last_fault == ref.core.last_fault
         assert np.max(np.abs(a - b)) <= 1e-11
     assert fast.core.n_faults == ref.core.n_faults == (0 if bad == "none_u" else 1)
+
+
+def test_mpc_warm_start_from_the_kept_rows_equals_the_full_multiplier_vector():
+    """The fast path keeps its rows' multipliers as a list (lam_full formed when read): a
+    controller whose lam_full is read (formed) after every step must give the same
+    commands and sweeps bit for bit."""
+    from auv_dive_mpc.disturbance import build_controller
+
+    sc = Scenario(case=2, duration=4.0)
+    log = _recorded(4.0)
+    ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
+    lazy, formed = build_controller(sc)[0], build_controller(sc)[0]
+    warm = 0
+    for k in range(len(log.t)):
+        out = []
+        for c in (lazy, formed):
+            c.set_past(float(log.delta_cmd[k - 1]) if k else 0.0, np.array(log.xhat[k - 1]) if k else None)
+            c.set_disturbance(log.dist[k])
+            r = c.step(log.xhat[k], ref)
+            out.append((r.delta, r.iterations, r.active_constraints))
+        lf = formed.lam_full                     # forms the full vector every step
+        warm += bool(np.any(lf > 0))
+        assert out[0] == out[1]
+    assert warm > 0.3 * len(log.t)               # warm starts with active rows were exercised
+    np.testing.assert_array_equal(lazy.lam_full, formed.lam_full)

@@ -105,6 +105,24 @@ class ControllerBase:
         self.lam_full = np.zeros(self.cons.n_full)
         self.du_prev = None
 
+    # The multipliers of the last solve, warm start of the next (eq. 64-69).  The fast path
+    # of MpcNmol keeps those of its few rows as a list and forms the full vector only when
+    # something reads it (``_lam_rows``: (key, row indices, multipliers) or None).
+    @property
+    def lam_full(self) -> np.ndarray:
+        pending = self._lam_rows
+        if pending is not None:
+            lf = np.zeros(self.cons.n_full)
+            lf[pending[1]] = pending[2]
+            self._lam_full = lf
+            self._lam_rows = None
+        return self._lam_full
+
+    @lam_full.setter
+    def lam_full(self, value) -> None:
+        self._lam_full = value
+        self._lam_rows = None
+
     def set_past(self, u_prev: float, x_prev=None) -> None:
         """Replace u(k-1) and x^(k-1) without touching the warm start (replaying a record)."""
         self.u_prev = float(u_prev)
@@ -124,11 +142,16 @@ class ControllerBase:
     # ---- helpers ---------------------------------------------------------
     def check_reference(self, ref) -> np.ndarray:
         """[z_ref, theta_ref] as floats inside this tuning's output bounds, or BadInput."""
-        r = np.asarray(ref, dtype=float).reshape(-1)
-        # checks in floats: np.isfinite/np.all cost more than the rest of this check
-        if r.shape != (2,) or not _all_finite(r.tolist()):
-            raise BadInput(f"reference must be two finite numbers [z_ref, theta_ref], got {ref!r}")
+        if type(ref) is np.ndarray and ref.dtype == np.float64 and ref.shape == (2,):
+            r = ref                  # what asarray/reshape would return (the same numbers)
+        else:
+            r = np.asarray(ref, dtype=float).reshape(-1)
+            if r.shape != (2,):
+                raise BadInput(f"reference must be two finite numbers [z_ref, theta_ref], got {ref!r}")
         z, th = r.tolist()
+        # checks in floats: np.isfinite/np.all cost more than the rest of this check
+        if not (math.isfinite(z) and math.isfinite(th)):
+            raise BadInput(f"reference must be two finite numbers [z_ref, theta_ref], got {ref!r}")
         c = self.config
         if not (c.theta_min_rad <= th <= c.theta_max_rad):
             raise BadInput(f"theta_ref {th:.6g} rad outside the pitch bounds [{c.theta_min_rad:.6g}, {c.theta_max_rad:.6g}]")
@@ -156,7 +179,10 @@ class ControllerBase:
         """
         t0 = time.perf_counter_ns()
         ref = self.check_reference(ref)
-        x = np.asarray(xhat, dtype=float).reshape(-1)
+        if type(xhat) is np.ndarray and xhat.dtype == np.float64 and xhat.ndim == 1:
+            x = xhat                 # asarray/reshape would give a view of the same numbers
+        else:
+            x = np.asarray(xhat, dtype=float).reshape(-1)
         if x.shape != (4,) or not _all_finite(x.tolist()):
             self.x_prev = None
             return self._hold(t0, "nonfinite-state")

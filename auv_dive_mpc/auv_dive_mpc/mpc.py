@@ -148,7 +148,7 @@ class MpcNmol(ControllerBase):
         return res
 
     def _box(self, u_prev: float):
-        """(rows of M as pairs, M, index, gamma) of the input rows not implied by the rate
+        """(key, rows of M as pairs, M, index, gamma) of the input rows not implied by the rate
         box (eq. 54, the same test as ``ConstraintBuilder.build``) and the rate rows."""
         Nu = self.config.Nu
         lo, hi = u_prev - self.u_min, self.u_max - u_prev
@@ -160,7 +160,7 @@ class MpcNmol(ControllerBase):
             M = np.ascontiguousarray(self.cons.M_box[idx])
             rows = self._box_rows[keep] = (M.tolist(), M, idx)
         gamma = [lo if i < Nu else hi for i in keep] + self._rate_gamma
-        return rows[0], rows[1], rows[2], gamma
+        return rows, rows[0], rows[1], rows[2], gamma
 
     def _fast(self, xhat: np.ndarray, ref: np.ndarray) -> StepResult | None:
         """The step's QP solved with the input and rate rows only, accepted when its
@@ -228,8 +228,10 @@ class MpcNmol(ControllerBase):
             F = [2.0 * (Z[j][1] - sum(ro * Z[j][Nu + 1 + o] for o, ro in enumerate(refs))) for j in ti]
             if not math.isfinite(sum(map(sum, E)) + sum(F)):
                 return None
-        Ml, M, idx, gamma = self._box(up)
-        lam0 = self.lam_full[idx].tolist()
+        key, Ml, M, idx, gamma = self._box(up)
+        pending = self._lam_rows
+        # warm start: the last fast step's multipliers as they are when it kept the same rows
+        lam0 = pending[2] if pending is not None and pending[0] is key else self.lam_full[idx].tolist()
         if Nu == 2 and cfg.qp_solver == "hildreth":
             sol = self._solve_box2(E, F, Ml, gamma, lam0)
         else:
@@ -248,10 +250,8 @@ class MpcNmol(ControllerBase):
             t = w @ XTo                                          # y_o(k+1..k+Np) at the minimiser
             if not (_max(t) <= hi and _min(t) >= lo):
                 return None
-        lf = self.lam_full
-        lf.fill(0.0)
-        if lam is not None:
-            lf[idx] = lam
+        # lam_full = 0 but these rows (formed when read, see ControllerBase.lam_full)
+        self._lam_rows = (key, idx, [0.0] * len(idx) if lam is None else lam)
         self._last = (E, F, M, gamma, up)
         delta = self._apply(du[0])
         self.u_prev = delta
