@@ -84,7 +84,7 @@ def test_fast_path_equals_reference_path_with_a_fin_gain():
     from auv_dive_msgs_py.scenario import Scenario
     from auv_dive_mpc.disturbance import build_controller
 
-    sc = Scenario(case=1, fin_scale=0.5)
+    sc = Scenario(case=1, fin_scale=0.5, fin_estimate="on")
     cs = [build_controller(sc)[0] for _ in range(2)]
     cs[1].reference = True
     rng = np.random.default_rng(3)
@@ -108,9 +108,10 @@ def test_paper_tuning_has_no_fin_estimate():
     from auv_dive_mpc import make_controller
     from auv_dive_mpc.tuning import DEFAULT, PAPER, MpcConfig
 
-    assert PAPER == MpcConfig() and not PAPER.fin_estimate and DEFAULT.fin_estimate
+    assert PAPER == MpcConfig() and not PAPER.fin_estimate and not DEFAULT.fin_estimate
     assert not Scenario(tuning="paper").fin_estimate_on
-    assert Scenario().fin_estimate_on and not Scenario(fin_estimate="off").fin_estimate_on
+    # off unless asked for (README: it leaves its range under sensor noise)
+    assert not Scenario().fin_estimate_on and Scenario(fin_estimate="on").fin_estimate_on
     assert make_controller("mpc-nmol", get_model("paper", 0.01), tuning="paper").fin is None
 
 
@@ -118,7 +119,7 @@ def _targets(obs: str, F: float):
     from auv_dive_msgs_py.scenario import Scenario
     from auv_dive_sim.runner import simulate
 
-    log = simulate(Scenario(case=1, observer=obs, fin_scale=F, duration=60.0))
+    log = simulate(Scenario(case=1, observer=obs, fin_scale=F, duration=60.0, fin_estimate="on"))
     z, t = log.x[:, 2], log.t
     rate = np.abs(np.diff(log.delta)) / log.scenario.Ts
     return (float(z[-1] - 5.0), float(np.max(np.abs(z[t >= 40.0] - 5.0))),
