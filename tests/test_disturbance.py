@@ -364,3 +364,27 @@ def test_state_bias_estimator_time_constant():
     expect = (1 - (1 - model.Ts / TAU_STATE_BIAS) ** n) * b
     assert np.allclose(bh, expect, rtol=1e-6, atol=1e-9), (bh, expect)
     assert 0.6 < bh[0] / b[0] < 0.65          # one time constant: 1 - 1/e
+
+
+def test_forecast_in_the_banded_solve_equals_the_cascade_response():
+    """The fast path adds v(i) to the banded solve's right-hand side; its output response
+    equals the cascade's (``output_response``, checked above against direct simulation)."""
+    from auv_dive_mpc.disturbance import build_controller
+    from auv_dive_mpc.prediction import BandPrediction
+
+    ctrl, _ = build_controller(Scenario(observer="kf-wave", disturbance="forecast"))
+    h = ctrl.disturbance
+    h.set(np.array([5.0, 2.0, 0.2, -0.1, 3.0, 0.1]))
+    x = np.array([0.05, 0.01, 4.8, 0.02])
+    ctrl.build_qp(x, np.array([5.0, 0.0]))
+    Ab, C = ctrl._Abar.copy(), ctrl._C
+    y = h.output_response(Ab, C)
+    m = ctrl.pmodel
+    Np = ctrl.config.Np
+    bp = BandPrediction(m.A, m.B, C, Np, ctrl.config.Nu, ctrl.config.move_block)
+    bp.set_block(*Ab[:2, :2].ravel())
+    zero = [0.0] * 4
+    Xb = bp.solve(zero, zero, 1.0, h.forcing_sequence(bp.order))
+    got = Xb[bp.nx:, 1].reshape(Np, bp.nx)[:, list(bp.rows)].reshape(-1)
+    assert np.max(np.abs(got - y)) < 1e-12 * max(1.0, np.max(np.abs(y)))
+    assert np.max(np.abs(y)) > 1e-3                      # a forecast that moves the outputs

@@ -189,3 +189,11 @@ def test_fast_steps_solve_the_full_qp_clarabel():
         assert np.max(np.abs(r.du - u.value)) <= 1e-7 * max(1.0, np.max(np.abs(u.value)))
         n_active += r.active_constraints > 0
     assert n_active >= 10
+
+
+def test_fast_equals_reference_with_the_load_forecast():
+    # the forecast enters the fast path's banded solve, the reference path's cascade response
+    fast, full, taken, log = _replay(Scenario(case=2, duration=2.5, observer="kf-wave", disturbance="forecast"))
+    assert np.max(np.abs(fast - full)) <= TOL
+    assert np.max(np.abs(fast - log.delta_cmd)) <= TOL
+    assert taken > 0.5 * len(fast)        # measured 221 of 250 (the surface entry binds pitch rows)

@@ -143,6 +143,14 @@ class DisturbanceHook:
             self._Aaug[4:, 4:] = Ap
             self._Aaug[:4, 4:] = self.DpCw
             self._Caug = np.zeros((2, 4 + no))
+            # the same v(l) as one product for the controller's banded solve: M[l] = D_p Cw Ap^l Ah
+            M = np.empty((self.Np, 4, no))
+            P = Ah
+            for i in range(self.Np):
+                M[i] = self.DpCw @ P
+                P = Ap @ P
+            self._M = M
+            self._M_order = None          # (order, M with the rows in that order, (Np nx, no))
 
     def set(self, d) -> None:
         """The observer's load states for this sample (None: no estimate)."""
@@ -181,6 +189,18 @@ class DisturbanceHook:
             out[i] = self.DpCw @ e
             e = self.Ap @ e
         return out
+
+    def forcing_sequence(self, order) -> np.ndarray | None:
+        """v(i), i = 0..Np-1, as (Np, 4) with the states in ``order`` (prediction.BandPrediction's),
+        from one product with d^_osc; None without the forecast.  Added to the banded solve's
+        right-hand side it gives ``output_response`` in the same solve as the free response."""
+        if not self.use_forecast:
+            return None
+        cache = self._M_order
+        if cache is None or cache[0] != tuple(order):
+            Mo = np.ascontiguousarray(self._M[:, list(order), :]).reshape(self.Np * 4, -1)
+            cache = self._M_order = (tuple(order), Mo)
+        return (cache[1] @ self.d[self.load.osc_slice]).reshape(self.Np, 4)
 
     def output_response(self, Abar: np.ndarray, C: np.ndarray) -> np.ndarray | None:
         """Stacked y(k+1..k+Np) response of x(i+1) = Abar x(i) + v(i) from x = 0, or None.

@@ -125,7 +125,7 @@ class MpcNmol(ControllerBase):
             if w is not None:
                 c = c + w
         use_c = cfg.linearisation == "affine" or cfg.disturbance_ff
-        v = None
+        seq = None
         hook = self.disturbance
         if hook is not None and hook.active:      # the load estimate (disturbance.py)
             cb = hook.bias_term()
@@ -207,23 +207,19 @@ class MpcNmol(ControllerBase):
             if w is not None:
                 c = [ci + wi for ci, wi in zip(c, w.tolist())]
         rz, rth = ref.tolist()
-        v = None
+        seq = None
         hook = self.disturbance
         if hook is not None and hook.active:      # the load estimate (disturbance.py)
             cb, th = hook.fast_terms()
             if cb is not None:
                 c = [ci + bi for ci, bi in zip(c, cb)]
                 rth = th
-            if hook.use_forecast:
-                linearise_fast(self._A, G, xhat, cfg.linearisation, self._Abar, self._c)
-                v = hook.output_response(self._Abar, self._C)
+            if hook.use_forecast:                # v(i) into the same banded solve
+                seq = hook.forcing_sequence(band.order)
         fh = 1.0 if self.fin is None else self.fin.F             # F^ B (fin.py)
         gu = up * fh
         r = [bi * gu + ci for bi, ci in zip(self._Bl, c)]        # B u(k-1) + c every step
-        Xb = band.solve(xl, r, fh)
-        if v is not None:
-            for o, row in enumerate(band.rows):
-                Xb[band.nx + row::band.nx, 1] += v[o::self._p]
+        Xb = band.solve(xl, r, fh, seq)
         # rows [Theta_0, y_free, Theta_1..]' Q [Theta_0, y_free, Theta_1.. | output masks]
         Z = ((band.XT * self._qfull) @ Xb).tolist()
         rr = cfg.r

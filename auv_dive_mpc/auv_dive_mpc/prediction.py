@@ -230,11 +230,12 @@ class BandPrediction:
         b10.fill(-a10)
         b11.fill(-a11)
 
-    def solve(self, x0: list, forcing: list, gain: float = 1.0) -> np.ndarray:
+    def solve(self, x0: list, forcing: list, gain: float = 1.0, sequence: np.ndarray | None = None) -> np.ndarray:
         """Fill R (x(0) = ``x0``, r(i) = ``forcing`` for every i, both in the model's state
         order) and solve; returns Xb (state responses in ``order``, then the masks).
         ``gain`` scales B in the Theta columns (the input gain F^ B, auv_dive_msgs_py.fin;
-        the caller scales the B u(k-1) of ``forcing`` alike)."""
+        the caller scales the B u(k-1) of ``forcing`` alike).  ``sequence`` (Np, nx), in
+        ``order``: a known input v(i) added to r(i) (the load forecast, disturbance.py)."""
         o = self.order
         if gain == 1.0:
             self.theta0[:] = self.R0
@@ -242,6 +243,8 @@ class BandPrediction:
             np.multiply(self.R0, gain, out=self.theta0)
         self.x0[:] = [x0[k] for k in o]
         self.forcing[:] = [forcing[k] for k in o]
+        if sequence is not None:
+            self.forcing += sequence
         out, info = dtbtrs(self.ab, self.X, uplo="L", diag="U", overwrite_b=1)
         if info != 0:
             raise np.linalg.LinAlgError(f"dtbtrs info {info}")

@@ -54,14 +54,16 @@ ISSUE17_PERTURBATIONS = [dict(), dict(buoyancy_n=3.0), dict(buoyancy_n=-3.0), di
                          dict(fin_scale=2.0)]
 
 
-def issue17(observers=("nroo", "truth"), offset=("off", "on"), duration: float = 60.0):
-    """Case 1, remus plant: rows (perturbation, observer, offset_free, metrics)."""
+def issue17(observers=("nroo", "truth"), offset=("off", "on"), duration: float = 60.0, fin=("off",)):
+    """Case 1, remus plant: rows (perturbation, observer, offset_free[+fin], metrics); ``fin``:
+    the --fin-estimate settings (an "on" row is labelled "<offset_free>+fin")."""
     rows = []
     for pert in ISSUE17_PERTURBATIONS:
         for obs in observers:
             for of in offset:
-                sc = Scenario(case=1, observer=obs, offset_free=of, duration=duration, **pert)
-                rows.append((pert, obs, of, run_metrics(sc)))
+                for fe in fin:
+                    sc = Scenario(case=1, observer=obs, offset_free=of, duration=duration, fin_estimate=fe, **pert)
+                    rows.append((pert, obs, of + ("+fin" if fe == "on" else ""), run_metrics(sc)))
     return rows
 
 

@@ -20,10 +20,11 @@ def main(argv=None) -> int:
     ap.add_argument("--offset", default="off,on", help="issue17/surface9: offset-free settings to run")
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--noise", action="store_true")
+    ap.add_argument("--fin", default="off", help="issue17: --fin-estimate settings to run (off,on)")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     if a.which == "issue17":
-        rows = S.issue17(offset=tuple(a.offset.split(",")))
+        rows = S.issue17(offset=tuple(a.offset.split(",")), fin=tuple(a.fin.split(",")))
         print("| plant | observer | offset-free | z(60)-5 | max abs(z-5) t>=40 | max pitch | max elevator | settle 0.05 m |")
         print("|---|---|---|---|---|---|---|---|")
         for p, obs, of, m in rows:
