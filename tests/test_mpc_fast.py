@@ -197,3 +197,16 @@ def test_fast_equals_reference_with_the_load_forecast():
     assert np.max(np.abs(fast - full)) <= TOL
     assert np.max(np.abs(fast - log.delta_cmd)) <= TOL
     assert taken > 0.5 * len(fast)        # measured 221 of 250 (the surface entry binds pitch rows)
+
+
+@pytest.mark.parametrize("opts", [dict(offset_free="off"), dict(), dict(observer="kf-wave", disturbance="forecast")])
+def test_full_path_builds_with_and_without_a_load_estimate(opts):
+    # build_qp (the full path every fallback takes) with no hook, an inactive one and a forecast
+    c = build_controller(Scenario(case=2, **opts))[0]
+    x, ref = np.array([0.1, 0.01, 2.0, 0.05]), np.array([5.0, 0.0])
+    qp, _cons, _pred, _free = c.build_qp(x, ref)
+    if c.disturbance is not None:
+        c.set_disturbance(np.full(len(c.disturbance.load.names), 0.1))
+        qp2 = c.build_qp(x, ref)[0]
+        assert np.all(np.isfinite(qp2.F))
+    assert np.all(np.isfinite(qp.F))

@@ -125,7 +125,7 @@ class MpcNmol(ControllerBase):
             if w is not None:
                 c = c + w
         use_c = cfg.linearisation == "affine" or cfg.disturbance_ff
-        seq = None
+        v = None
         hook = self.disturbance
         if hook is not None and hook.active:      # the load estimate (disturbance.py)
             cb = hook.bias_term()
