@@ -170,7 +170,8 @@ def test_augmented_nroo_equals_design_model_noise_free():
 
 
 # --- the MPC hook ----------------------------------------------------------------------
-def test_forecast_response_equals_direct_simulation():
+def _forecast_case():
+    """(controller, its hook, Abar, C, the cascade's output response) at one state with load states."""
     from auv_dive_mpc.disturbance import build_controller
 
     ctrl, _ = build_controller(Scenario(observer="kf-wave", disturbance="forecast"))
@@ -179,7 +180,11 @@ def test_forecast_response_equals_direct_simulation():
     x = np.array([0.05, 0.01, 4.8, 0.02])
     ctrl.build_qp(x, np.array([5.0, 0.0]))
     Ab, C = ctrl._Abar.copy(), ctrl._C
-    y = h.output_response(Ab, C)
+    return ctrl, h, Ab, C, h.output_response(Ab, C)
+
+
+def test_forecast_response_equals_direct_simulation():
+    ctrl, h, Ab, C, y = _forecast_case()
     v = h.sequence()
     xx = np.zeros(4)
     out = []
@@ -369,16 +374,9 @@ def test_state_bias_estimator_time_constant():
 def test_forecast_in_the_banded_solve_equals_the_cascade_response():
     """The fast path adds v(i) to the banded solve's right-hand side; its output response
     equals the cascade's (``output_response``, checked above against direct simulation)."""
-    from auv_dive_mpc.disturbance import build_controller
     from auv_dive_mpc.prediction import BandPrediction
 
-    ctrl, _ = build_controller(Scenario(observer="kf-wave", disturbance="forecast"))
-    h = ctrl.disturbance
-    h.set(np.array([5.0, 2.0, 0.2, -0.1, 3.0, 0.1]))
-    x = np.array([0.05, 0.01, 4.8, 0.02])
-    ctrl.build_qp(x, np.array([5.0, 0.0]))
-    Ab, C = ctrl._Abar.copy(), ctrl._C
-    y = h.output_response(Ab, C)
+    ctrl, h, Ab, C, y = _forecast_case()
     m = ctrl.pmodel
     Np = ctrl.config.Np
     bp = BandPrediction(m.A, m.B, C, Np, ctrl.config.Nu, ctrl.config.move_block)
