@@ -2,7 +2,12 @@
 
 * the estimator on a synthetic loop of the design model (eq. 5) with the input
   matrix F B and a constant bias: F^ -> F (independent number: the F of the loop);
-* no excitation, no update; projection onto [0.2, 5];
+  the one-step reference path (no state-variable filter, no gate: the first
+  version) exactly, the filtered default within the error of its nonlinear terms;
+* with sensor noise (1 cm, 0.1 deg): the default still finds F, the one-step
+  path does not (the test's power);
+* a heave load uncorrelated with the elevator: the consistency gate holds F^ = 1;
+* no excitation, no update; projection onto [0.2, 2];
 * the controller's fast path equals its reference path (build_qp) with F^ != 1;
 * --tuning paper is untouched;
 * closed loop, Case 1, remus plant, fin lift x 0.25 / 0.5: issue 17's targets.
@@ -18,40 +23,84 @@ from auv_dive_msgs_py.fin import FinEffectivenessEstimator
 from auv_dive_msgs_py.model import get_model
 
 
-def _design_loop(preset: str, F: float, b=(4.0, 0.3), T: float = 40.0, amp_deg: float = 8.0):
+#: the first version of fin.py: one-step differences, no gate, range [0.2, 5]
+ONE_STEP = dict(n_pf=0, rho2_min=0.0, perp_max=math.inf, t_min=0.0, f_max=5.0)
+NOISE = (0.01, math.radians(0.1))      # the project's usual sigma_z, sigma_theta
+
+
+def _design_loop(preset: str, F: float, b=(4.0, 0.3), T: float = 40.0, amp_deg: float = 8.0,
+                 noise=None, heave=None, seed: int = 0, **kw):
     """x(k+1) = A x + g(x) + F B u + D b with a two-tone elevator and a pitch feedback; returns
-    the estimator after T s (fed x(k) and u(k-1) as the controller feeds it)."""
+    the estimator after T s (fed y(k) = x(k) [+ noise on z, theta] and u(k-1) as the controller
+    feeds it).  ``heave`` = (amplitude N, rad/s): a sinusoidal heave load added to b."""
     m = get_model(preset, 0.01)
-    est = FinEffectivenessEstimator(m)
+    est = FinEffectivenessEstimator(m, **kw)
     x = np.array([0.0, 0.0, 5.0, 0.0])
     b = np.asarray(b, float)
+    rng = np.random.default_rng(seed)
     u_prev = 0.0
     K = int(T / m.Ts)
     for k in range(K):
-        est.update(x, u_prev)
+        y = x.copy()
+        if noise is not None:
+            y[2] += rng.normal(0.0, noise[0])
+            y[3] += rng.normal(0.0, noise[1])
+        est.update(y, u_prev)
         t = k * m.Ts
+        bk = b if heave is None else b + np.array([heave[0] * math.sin(heave[1] * t), 0.0])
         # a pitch-rate/pitch feedback keeps the pitch small (the loop is open-loop unstable
         # under the bias), plus the two-tone excitation
         u = (x[3] + 2.0 * x[1] + math.radians(amp_deg) * (math.sin(0.7 * t) + 0.5 * math.sin(1.9 * t)))
-        x = m.A @ x + m.g(x) + F * m.B * u + m.D @ b
+        x = m.A @ x + m.g(x) + F * m.B * u + m.D @ bk
         u_prev = u
     return est
 
 
 @pytest.mark.parametrize("F", [0.25, 0.5, 2.0])
-def test_estimator_converges_on_the_paper_design_model(F):
+def test_one_step_path_converges_on_the_paper_design_model(F):
     # the paper model's z row is linear: the reconstruction of w, q is exact there
-    est = _design_loop("paper", F)
+    est = _design_loop("paper", F, **ONE_STEP)
     assert est.samples > 300
     assert est.F == pytest.approx(F, rel=1e-3)
 
 
 @pytest.mark.parametrize("F", [0.25, 0.5, 2.0])
-def test_estimator_converges_on_the_remus_design_model(F):
+def test_one_step_path_converges_on_the_remus_design_model(F):
     # remus: w from the kinematics of eq. (1) (sin/cos), the loop's z row is Euler-linear:
     # a small reconstruction error at these pitch angles
-    est = _design_loop("remus", F)
+    est = _design_loop("remus", F, **ONE_STEP)
     assert est.F == pytest.approx(F, rel=0.05)
+
+
+@pytest.mark.parametrize("preset", ["paper", "remus"])
+@pytest.mark.parametrize("F", [0.25, 0.5])
+def test_filtered_estimator_converges_on_the_design_model(preset, F):
+    # the filtered residual is exact in the linear part; g(L x) != L g(x) leaves a bias
+    # (measured 0.266 / 0.29 for 0.25, 0.53 / 0.47 for 0.5)
+    est = _design_loop(preset, F)
+    assert est.samples > 300
+    assert est.F == pytest.approx(F, abs=0.05)
+
+
+@pytest.mark.parametrize("preset", ["paper", "remus"])
+@pytest.mark.parametrize("F", [0.25, 0.5, 1.0])
+def test_filtered_estimator_with_sensor_noise(preset, F):
+    est = _design_loop(preset, F, noise=NOISE)
+    assert est.F == pytest.approx(F, abs=0.06)
+    # the same data on the one-step path: F^ far off (0.2 .. 4.4 measured), so the
+    # assertion above does test the filter
+    raw = [_design_loop(preset, Fr, noise=NOISE, **ONE_STEP).F for Fr in (0.25, 0.5, 1.0)]
+    assert max(abs(r - Fr) for r, Fr in zip(raw, (0.25, 0.5, 1.0))) > 0.3, raw
+
+
+def test_gate_holds_under_a_heave_load():
+    # a heave load of 100 N at 0.5 rad/s (not a tone of the elevator, but in the loop):
+    # on the one-step path it moves F^ (1.073 measured), the consistency gate
+    # (E_p / E_s, rho^2) holds F^ at 1 (it also holds a plant at 0.5 at 1: fail-safe)
+    est = _design_loop("remus", 1.0, heave=(100.0, 0.5))
+    assert est.F == 1.0
+    raw = _design_loop("remus", 1.0, heave=(100.0, 0.5), **ONE_STEP)
+    assert abs(raw.F - 1.0) > 0.05, raw.F
 
 
 def test_no_excitation_no_update_and_projection():
@@ -62,7 +111,8 @@ def test_no_excitation_no_update_and_projection():
         est.update(x, 0.05)
         x = m.A @ x + m.g(x) + 0.3 * m.B * 0.05
     assert est.F == 1.0 and est.samples == 0
-    assert _design_loop("paper", 0.05).F == pytest.approx(0.2)     # projected onto [0.2, 5]
+    assert _design_loop("paper", 0.05, **ONE_STEP).F == pytest.approx(0.2)   # projected onto [0.2, 5]
+    assert _design_loop("paper", 0.05).F == pytest.approx(0.2)     # the default: onto [0.2, 2]
 
 
 def test_estimator_skips_the_surface_and_non_finite_samples():
@@ -118,7 +168,7 @@ def _targets(obs: str, F: float):
     from auv_dive_msgs_py.scenario import Scenario
     from auv_dive_sim.runner import simulate
 
-    log = simulate(Scenario(case=1, observer=obs, fin_scale=F, duration=60.0))
+    log = simulate(Scenario(case=1, observer=obs, fin_scale=F, duration=60.0, fin_estimate="on"))
     z, t = log.x[:, 2], log.t
     rate = np.abs(np.diff(log.delta)) / log.scenario.Ts
     return (float(z[-1] - 5.0), float(np.max(np.abs(z[t >= 40.0] - 5.0))),
@@ -137,3 +187,49 @@ def test_fin_lift_error_meets_issue17_targets(obs, F):
     assert abs(z60) <= 0.05, z60
     assert e40 <= 0.3, e40
     assert pitch <= 45.0 and el <= 30.0 + 1e-9 and rate <= 5.0 + 1e-6
+
+
+def _metrics(**kw):
+    import auv_dive_msgs_py.fin as fin
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_sim.disturb_study import run_metrics
+
+    Fs = []
+    update = fin.FinEffectivenessEstimator.update
+
+    def spy(self, xhat, u):
+        F = update(self, xhat, u)
+        Fs.append(F)
+        return F
+
+    fin.FinEffectivenessEstimator.update = spy
+    try:
+        m = run_metrics(Scenario(**kw))
+    finally:
+        fin.FinEffectivenessEstimator.update = update
+    return m, (min(Fs), max(Fs)) if Fs else (1.0, 1.0)
+
+
+@pytest.mark.slow
+def test_nominal_plant_with_sensor_noise_keeps_the_loop_of_no_estimate():
+    """Case 1 calm, nominal plant, sigma_z 1 cm, sigma_theta 0.1 deg (~6 s): rms(z - 5, t >= 30),
+    z(60) - 5 and max |z - 5| after 40 s within 10 % of fin_estimate off (0.019, -0.021, 0.031 m;
+    the one-step version: 0.678, +0.40 m, F^ at both bounds), F^ in [0.8, 1.25]."""
+    noise = dict(case=1, sigma_z=0.01, sigma_theta_deg=0.1)
+    off, _ = _metrics(fin_estimate="off", **noise)
+    on, (f_lo, f_hi) = _metrics(fin_estimate="on", **noise)
+    assert 0.8 <= f_lo and f_hi <= 1.25, (f_lo, f_hi)
+    for key in ("rms_after_30", "z60_err", "max_err_after_40"):
+        assert abs(on[key] - off[key]) <= 0.1 * abs(off[key]) + 1e-6, (key, on[key], off[key])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("noise", [0.0, 0.01])
+def test_waves_keep_the_estimate_in_range(noise):
+    """Case 2 seed 0 (~6 s): F^ in [0.5, 2] throughout and the depth rms after 30 s no more
+    than 5 % above fin_estimate off (the one-step version: F^ 0.2 .. 3.4, both bounds with noise)."""
+    kw = dict(case=2, seed=0, sigma_z=noise, sigma_theta_deg=10.0 * noise)
+    off, _ = _metrics(fin_estimate="off", **kw)
+    on, (f_lo, f_hi) = _metrics(fin_estimate="on", **kw)
+    assert 0.5 <= f_lo and f_hi <= 2.0, (f_lo, f_hi)
+    assert on["rms_after_30"] <= 1.05 * off["rms_after_30"], (on["rms_after_30"], off["rms_after_30"])

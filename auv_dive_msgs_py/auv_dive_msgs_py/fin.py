@@ -12,33 +12,62 @@ carry is the *gain*, and that is identifiable whenever the elevator moves.
 Estimator (recursive least squares with exponential forgetting, Ljung &
 Soderstrom 1983, "Theory and Practice of Recursive Identification", s2.6;
 Astrom & Wittenmark, "Adaptive Control", 2nd ed., s2.2), scalar parameter
-theta = F - 1 in the one-step residual of the design model of eq. (5):
+theta = F - 1 in the one-step residual of the design model of eq. (5), written
+for the *filtered* signals (state-variable filter, Young 1981, "Parameter
+estimation for continuous-time models - a survey", Automatica 17; Garnier &
+Wang 2008, "Identification of Continuous-time Models from Sampled Data", ch. 4):
 
-    e(k) = [w, q]~(k+1) - ([A x~(k) + g(x~(k)) + B u(k)])_{w,q}
-         = (F - 1) B_wq u(k) + D_wq w(k) + (model error)
+    e(k) = [W, Q](k+1) - ([A X(k) + g(X(k)) + B U(k)])_{w,q}
+         = (F - 1) B_wq U(k) + D_wq L[b + wave](k) + (model error)
 
-* Regressor and data from the measured outputs, not from the observer's w^, q^:
-  a model-based observer (the NROO, eq. 38-39) predicts w^, q^ with the design
-  B, so its one-step residual shows F ~ 1 whatever the plant (measured: 0.88 for
-  a plant at 0.25).  The outputs z, theta are measured (y = [z, theta], the
-  NROO's z^, theta^ are y); w, q follow from their increments with the
-  kinematics of eq. (1), z_dot = w cos(theta) - U sin(theta), theta_dot = q:
-      w~(k) = ((z(k+1) - z(k))/Ts + U sin(th_m)) / cos(th_m),   th_m = (th(k) + th(k+1))/2
-      q~(k) = (th(k+1) - th(k)) / Ts
+with Z = L z, Theta = L theta, U = L u and L = (a / (1 - (1 - a) q^-1))^n_pf the
+same low-pass (n_pf = 3 poles at ``tau_pf``, a = 1 - exp(-Ts/tau_pf)) on every
+signal.  L is linear and time-invariant, so it commutes with the shift and with
+the linear part of eq. (5): the filtered signals obey the same one-step relation
+(g, sin/cos of the kinematics to second order in the variation within tau_pf).
+
+* Why filter: y = [z, theta] is measured, w, q are not; they follow from the
+  increments with the kinematics of eq. (1), z_dot = w cos(theta) - U sin(theta),
+  theta_dot = q:
+      W(k) = ((Z(k+1) - Z(k))/Ts + U sin(Th_m)) / cos(Th_m),   Th_m = (Th(k) + Th(k+1))/2
+      Q(k) = (Th(k+1) - Th(k)) / Ts
   (for the printed ``paper`` model, whose z row is linear, its own rows).  The
-  residual of step k is therefore available at k + 2.
+  residual is a second difference of y.  On the raw samples (the first version
+  of this module) 1 cm of depth noise is ~1.4 m/s in w~ against a fin signal
+  of ~1e-5 m/s a step: F^ hit both bounds with the project's usual noise.  After
+  L (3 poles, 0.5 s) the second difference of white noise is ~2.4e-5 of sigma_z
+  a step (measured), and 1e-7 of sigma_theta in the q row, which carries the
+  fin (|B_q| ~ 6 |B_w|).  The regressor U is noise-free (the controller's own
+  commands).  Why not the observer's w^, q^: a model-based observer (the NROO,
+  eq. 38-39) predicts them with the design B, so its residual shows F ~ 1
+  whatever the plant (measured: 0.88 for a plant at 0.25).
 * The constant part (the bias, a buoyancy or trim error, the fin error at the
-  present elevator) is removed by a first-order high-pass of both e and u
-  (time constant ``tau_hp``): e_h = (F - 1) B_wq u_h.  Theta is then
-      theta = sum_j lam^(k-j) u_h(j) B_wq.e_h(j) / sum_j lam^(k-j) u_h(j)^2 |B_wq|^2,
-  lam = exp(-Ts/tau_forget).
+  present elevator) is removed by a first-order high-pass of both e and U
+  (time constant ``tau_hp``): e_h = (F - 1) B_wq U_h.  Theta is then
+      theta = S / R,  S = sum_j lam^(k-j) U_h(j) s_h(j),  R = sum_j lam^(k-j) U_h(j)^2,
+      s_h = B_wq.e_h / |B_wq|^2,  lam = exp(-Ts/tau_forget).
 * Excitation guard: a sample enters (and the past is discounted) only when
-  |u_h| >= ``u_excite``, so a held elevator neither forgets nor drifts; and
-  only with the hull well under the surface (z >= ``z_min``), where the fin
-  is in the water and the design model holds (the plant scales the fin lift
-  by the wetted fraction).
-* F^ = 1 until the information sum reaches ``info_min`` (about 1 deg of
+  |U_h| >= ``u_excite``, so a held elevator neither forgets nor drifts; and
+  only with the hull well under the surface (z >= ``z_min`` = 2.5 m): the fin
+  leaves the water near it, and in waves (Case 2, Hs 0.88 m) the pitch moment
+  at 1-2 m is so strongly correlated with the elevator through the loop that
+  the fit is near perfect and wrong (measured: F^ 3.9 .. 4.2 with rho^2 0.96 at
+  z = 1.0 .. 1.6 m; z_min 1.5 m still gave F^ up to 4.0 in Case 2, 2.0 m none).
+* Consistency gate (signal based, no knowledge of the scenario): F^ is taken
+  from S/R only while the one-parameter model explains the data:
+      rho^2 = S^2 / (R E_s) >= ``rho2_min``   (E_s = sum lam^(k-j) s_h^2: the
+          squared correlation of U_h and s_h; the unexplained part along B, the
+          wave or model error, is (1 - rho^2) E_s),
+      E_p <= ``perp_max`` E_s                   (E_p: the same sum of the part of
+          e_h orthogonal to B, p_h = (B_q e_w - B_w e_q)/|B|^2; a fin error has
+          none, a heave load or a model error has some).
+  Otherwise F^ is held.  A nominal plant gives rho^2 < 0.55 after the dive's
+  large-pitch phase (where E_p / E_s ~ 0.6) and keeps F^ = 1; a fin error of
+  x 0.25 or 0.5 gives rho^2 0.98 .. 1.0 and E_p / E_s <= 0.06 (issue 17 runs).
+* F^ = 1 until the information sum reaches ``info_min`` (about 0.6 deg of
   high-passed elevator for 1 s), then 1 + theta projected onto [f_min, f_max].
+* After a reset or a broken chain the filters restart at the present sample
+  (as if at rest); no sample enters for 2 n_pf tau_pf (their transient).
 
 The controller (``MpcNmol``) uses F^ as the gain of its *input moves*: the
 prediction of eq. (50) becomes y = Psi x^ + Gamma u(k-1) + F^ Theta du + Phi_c c,
@@ -50,9 +79,10 @@ target pitch does not depend on the input gain at all (``SteadyTarget``
 eliminates u with n = [B_q, -B_w], and n.(F B) = 0): only u_s would change,
 and the cost does not use it.
 
-Inputs are the estimate sequence x^(k) and the controller's own commands u(k-1),
-so the in-process loop and the ROS graph (mpc_node) compute the same F^ from the
-same doubles.  Pure Python floats (per-step cost ~ 5 us).
+Inputs are the estimate sequence x^(k) (only z^, theta^, which are y for the
+NROO) and the controller's own commands u(k-1), so the in-process loop, the
+observer's copy (``FinScaledInput``) and the ROS graph (mpc_node) compute the
+same F^ from the same doubles.  Pure Python floats (per-step cost ~ 8 us).
 """
 from __future__ import annotations
 
@@ -62,9 +92,14 @@ import math
 TAU_HP = 1.0          # s, high-pass of e and u (issue 17 runs: 3 s left fin x 0.25 at +0.076 m)
 TAU_FORGET = 5.0      # s, forgetting horizon of the excited samples
 U_EXCITE = 0.002      # rad (0.11 deg) of high-passed elevator
-Z_MIN = 1.0           # m
-INFO_MIN = 3e-4       # rad^2 s: sum of u_h^2 Ts before F^ leaves 1
-F_MIN, F_MAX = 0.2, 5.0
+Z_MIN = 2.5           # m (module doc: 1.5 m let the wave moment of Case 2 through)
+INFO_MIN = 1e-4       # rad^2 s: sum of U_h^2 Ts before F^ leaves 1 (3e-4 missed the fin x 0.5 dive with noise)
+F_MIN, F_MAX = 0.2, 2.0
+TAU_PF = 0.5          # s, state-variable filter (1.0 s: the nonlinear terms' error biased fin x 0.5 to 0.3)
+N_PF = 3              # poles: the second difference of white noise needs >= 3 for a finite gain
+RHO2_MIN = 0.9        # nominal plant: rho^2 <= 0.55 after the large-pitch phase; fin errors 0.98 .. 1.0
+PERP_MAX = 0.1        # nominal large-pitch phase 0.3 .. 0.8; fin errors <= 0.06
+T_MIN = 0.1           # s of excited samples (forgetting-weighted) before rho^2 is believed
 
 
 class FinEffectivenessEstimator:
@@ -75,7 +110,8 @@ class FinEffectivenessEstimator:
 
     def __init__(self, model, *, tau_hp: float = TAU_HP, tau_forget: float = TAU_FORGET,
                  u_excite: float = U_EXCITE, z_min: float = Z_MIN, info_min: float = INFO_MIN,
-                 f_min: float = F_MIN, f_max: float = F_MAX):
+                 f_min: float = F_MIN, f_max: float = F_MAX, tau_pf: float = TAU_PF, n_pf: int = N_PF,
+                 rho2_min: float = RHO2_MIN, perp_max: float = PERP_MAX, t_min: float = T_MIN):
         A = model.A
         Ts = float(model.Ts)
         self.Ts = Ts
@@ -96,6 +132,12 @@ class FinEffectivenessEstimator:
         self.z_min = float(z_min)
         self.info_min = float(info_min) / Ts          # in units of sum u_h^2
         self.f_min, self.f_max = float(f_min), float(f_max)
+        self.a_pf = 1.0 - math.exp(-Ts / float(tau_pf))
+        self.n_pf = int(n_pf)
+        self.n_min = float(t_min) / Ts
+        self.warmup = int(round(0.5 * self.n_pf * float(tau_pf) / Ts))
+        self.rho2_min = float(rho2_min)
+        self.perp_max = float(perp_max)
         self.reset()
 
     def reset(self) -> None:
@@ -103,6 +145,9 @@ class FinEffectivenessEstimator:
         self.F = 1.0
         self.R = 0.0          # sum lam^(k-j) u_h^2            (information)
         self.S = 0.0          # sum lam^(k-j) u_h B.e_h / |B|^2
+        self.Es = 0.0         # sum lam^(k-j) s_h^2              (consistency gate)
+        self.Ep = 0.0         # sum lam^(k-j) p_h^2              (part orthogonal to B)
+        self.N = 0.0          # sum lam^(k-j) 1: the samples rho^2 rests on
         self.samples = 0
         self.forget_history()
 
@@ -111,6 +156,8 @@ class FinEffectivenessEstimator:
         self._y = []          # last (z, theta) samples, at most 3
         self._u = []          # u(k-2), u(k-1) aligned with them
         self._lp = None       # low-pass states (e_w, e_q, u)
+        self._pf = None       # the n_pf stages of L on (z, theta, u)
+        self._age = 0         # steps since the filters restarted
 
     def _wq(self, z0, th0, z1, th1):
         Ts = self.Ts
@@ -126,9 +173,25 @@ class FinEffectivenessEstimator:
         if not (math.isfinite(z) and math.isfinite(th) and math.isfinite(u_prev)):
             self.forget_history()
             return self.F
+        z_now = z                     # the depth gate uses the measured depth
+        u_prev = float(u_prev)
+        self._age += 1
+        if self.n_pf > 0:             # Z, Theta, U = L z, L theta, L u (module doc)
+            pf = self._pf
+            if pf is None:            # start at rest at the present sample (no step)
+                pf = self._pf = [[z, th, u_prev] for _ in range(self.n_pf)]
+            else:
+                a = self.a_pf
+                v0, v1, v2 = z, th, u_prev
+                for st in pf:
+                    st[0] += a * (v0 - st[0])
+                    st[1] += a * (v1 - st[1])
+                    st[2] += a * (v2 - st[2])
+                    v0, v1, v2 = st
+            z, th, u_prev = pf[-1]
         y, us = self._y, self._u
         y.append((z, th))
-        us.append(float(u_prev))      # u(k-1): the input over [k-1, k)
+        us.append(u_prev)      # u(k-1): the input over [k-1, k)
         if len(y) < 3:
             return self.F
         if len(y) > 3:
@@ -154,11 +217,19 @@ class FinEffectivenessEstimator:
         lp[1] += a * (eq - lp[1])
         lp[2] += a * (u - lp[2])
         uh = u - lp[2]
-        if z0 >= self.z_min and abs(uh) >= self.u_excite:
+        if z_now >= self.z_min and abs(uh) >= self.u_excite and self._age > self.warmup:
             lam = self.lam
+            ewh, eqh = ew - lp[0], eq - lp[1]
+            sh = (B0 * ewh + B1 * eqh) / self.b2          # along B: (F - 1) U_h + unexplained
+            ph = (B1 * ewh - B0 * eqh) / self.b2          # orthogonal to B: no fin error there
             self.R = lam * self.R + uh * uh
-            self.S = lam * self.S + uh * (B0 * (ew - lp[0]) + B1 * (eq - lp[1])) / self.b2
+            self.S = lam * self.S + uh * sh
+            self.Es = lam * self.Es + sh * sh
+            self.Ep = lam * self.Ep + ph * ph
+            self.N = lam * self.N + 1.0
             self.samples += 1
-            if self.R >= self.info_min:
+            # consistency gate (module doc): rho^2 = S^2/(R E_s) and the orthogonal share
+            if (self.R >= self.info_min and self.N >= self.n_min and self.S * self.S >= self.rho2_min * self.R * self.Es
+                    and self.Ep <= self.perp_max * self.Es):
                 self.F = min(max(1.0 + self.S / self.R, self.f_min), self.f_max)
         return self.F
