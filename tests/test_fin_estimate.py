@@ -233,3 +233,9 @@ def test_waves_keep_the_estimate_in_range(noise):
     on, (f_lo, f_hi) = _metrics(fin_estimate="on", **kw)
     assert 0.5 <= f_lo and f_hi <= 2.0, (f_lo, f_hi)
     assert on["rms_after_30"] <= 1.05 * off["rms_after_30"], (on["rms_after_30"], off["rms_after_30"])
+
+
+def test_pitch_gate():
+    # |theta| > theta_max: no sample enters (eq. 5 is linearised about level flight)
+    est = _design_loop("paper", 0.5, theta_max_deg=0.0)
+    assert est.samples == 0 and est.F == 1.0

@@ -52,7 +52,10 @@ the linear part of eq. (5): the filtered signals obey the same one-step relation
   leaves the water near it, and in waves (Case 2, Hs 0.88 m) the pitch moment
   at 1-2 m is so strongly correlated with the elevator through the loop that
   the fit is near perfect and wrong (measured: F^ 3.9 .. 4.2 with rho^2 0.96 at
-  z = 1.0 .. 1.6 m; z_min 1.5 m still gave F^ up to 4.0 in Case 2, 2.0 m none).
+  z = 1.0 .. 1.6 m; z_min 1.5 m still gave F^ up to 4.0 in Case 2, 2.0 m none);
+  and only with |theta| <= ``theta_max_deg`` = 40 deg: eq. (5) is linearised
+  about level flight, and in the steep dives of Case 2 (seed 9: 42 .. 48 deg in
+  waves) the fit was consistent and wrong (F^ 2.9, or 0.26 with noise).
 * Consistency gate (signal based, no knowledge of the scenario): F^ is taken
   from S/R only while the one-parameter model explains the data:
       rho^2 = S^2 / (R E_s) >= ``rho2_min``   (E_s = sum lam^(k-j) s_h^2: the
@@ -61,13 +64,22 @@ the linear part of eq. (5): the filtered signals obey the same one-step relation
       E_p <= ``perp_max`` E_s                   (E_p: the same sum of the part of
           e_h orthogonal to B, p_h = (B_q e_w - B_w e_q)/|B|^2; a fin error has
           none, a heave load or a model error has some).
-  Otherwise F^ is held.  A nominal plant gives rho^2 < 0.55 after the dive's
+  both over at least ``t_min`` of excited samples (a handful of samples always
+  gives rho^2 ~ 1).  Otherwise F^ is held.  A nominal plant gives rho^2 < 0.55 after the dive's
   large-pitch phase (where E_p / E_s ~ 0.6) and keeps F^ = 1; a fin error of
   x 0.25 or 0.5 gives rho^2 0.98 .. 1.0 and E_p / E_s <= 0.06 (issue 17 runs).
 * F^ = 1 until the information sum reaches ``info_min`` (about 0.6 deg of
-  high-passed elevator for 1 s), then 1 + theta projected onto [f_min, f_max].
+  high-passed elevator for 1 s), then 1 + theta projected onto [f_min, f_max]
+  = [0.2, 2] (issue 17 is a loss of lift; a gain above 2 has not been seen but
+  as a wave artefact).
+* What it does not do: under a wave load the gates mostly hold F^ = 1, so a
+  fin error in waves is not identified (the bias carries it as before); the
+  nonlinear terms are evaluated on the filtered states, g(L x) for L g(x),
+  exact in the linear part only: in a loop with large pitch-rate excursions
+  (the design-loop test, F = 1.6) the fit is not consistent and F^ is held.
 * After a reset or a broken chain the filters restart at the present sample
-  (as if at rest); no sample enters for 2 n_pf tau_pf (their transient).
+  (as if at rest); no sample enters for n_pf tau_pf / 2 (their transient; the
+  depth gate keeps the start of a dive out for longer).
 
 The controller (``MpcNmol``) uses F^ as the gain of its *input moves*: the
 prediction of eq. (50) becomes y = Psi x^ + Gamma u(k-1) + F^ Theta du + Phi_c c,
@@ -82,7 +94,8 @@ and the cost does not use it.
 Inputs are the estimate sequence x^(k) (only z^, theta^, which are y for the
 NROO) and the controller's own commands u(k-1), so the in-process loop, the
 observer's copy (``FinScaledInput``) and the ROS graph (mpc_node) compute the
-same F^ from the same doubles.  Pure Python floats (per-step cost ~ 8 us).
+same F^ from the same doubles.  Pure Python floats (per-step cost: median 5.1 us
+against 3.5 us of the one-step version, interleaved, 3800 steps, load 3).
 """
 from __future__ import annotations
 
@@ -99,6 +112,7 @@ TAU_PF = 0.5          # s, state-variable filter (1.0 s: the nonlinear terms' er
 N_PF = 3              # poles: the second difference of white noise needs >= 3 for a finite gain
 RHO2_MIN = 0.9        # nominal plant: rho^2 <= 0.55 after the large-pitch phase; fin errors 0.98 .. 1.0
 PERP_MAX = 0.1        # nominal large-pitch phase 0.3 .. 0.8; fin errors <= 0.06
+THETA_MAX_DEG = 40.0  # deg
 T_MIN = 0.1           # s of excited samples (forgetting-weighted) before rho^2 is believed
 
 
@@ -111,7 +125,8 @@ class FinEffectivenessEstimator:
     def __init__(self, model, *, tau_hp: float = TAU_HP, tau_forget: float = TAU_FORGET,
                  u_excite: float = U_EXCITE, z_min: float = Z_MIN, info_min: float = INFO_MIN,
                  f_min: float = F_MIN, f_max: float = F_MAX, tau_pf: float = TAU_PF, n_pf: int = N_PF,
-                 rho2_min: float = RHO2_MIN, perp_max: float = PERP_MAX, t_min: float = T_MIN):
+                 rho2_min: float = RHO2_MIN, perp_max: float = PERP_MAX, t_min: float = T_MIN,
+                 theta_max_deg: float = THETA_MAX_DEG):
         A = model.A
         Ts = float(model.Ts)
         self.Ts = Ts
@@ -135,6 +150,7 @@ class FinEffectivenessEstimator:
         self.a_pf = 1.0 - math.exp(-Ts / float(tau_pf))
         self.n_pf = int(n_pf)
         self.n_min = float(t_min) / Ts
+        self.theta_max = math.radians(float(theta_max_deg))
         self.warmup = int(round(0.5 * self.n_pf * float(tau_pf) / Ts))
         self.rho2_min = float(rho2_min)
         self.perp_max = float(perp_max)
@@ -173,7 +189,7 @@ class FinEffectivenessEstimator:
         if not (math.isfinite(z) and math.isfinite(th) and math.isfinite(u_prev)):
             self.forget_history()
             return self.F
-        z_now = z                     # the depth gate uses the measured depth
+        z_now, th_now = z, th         # the depth and pitch gates use the measured values
         u_prev = float(u_prev)
         self._age += 1
         if self.n_pf > 0:             # Z, Theta, U = L z, L theta, L u (module doc)
@@ -217,7 +233,8 @@ class FinEffectivenessEstimator:
         lp[1] += a * (eq - lp[1])
         lp[2] += a * (u - lp[2])
         uh = u - lp[2]
-        if z_now >= self.z_min and abs(uh) >= self.u_excite and self._age > self.warmup:
+        if (z_now >= self.z_min and abs(th_now) <= self.theta_max and abs(uh) >= self.u_excite
+                and self._age > self.warmup):
             lam = self.lam
             ewh, eqh = ew - lp[0], eq - lp[1]
             sh = (B0 * ewh + B1 * eqh) / self.b2          # along B: (F - 1) U_h + unexplained
