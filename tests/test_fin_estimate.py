@@ -158,10 +158,9 @@ def test_paper_tuning_has_no_fin_estimate():
     from auv_dive_mpc import make_controller
     from auv_dive_mpc.tuning import DEFAULT, PAPER, MpcConfig
 
-    assert PAPER == MpcConfig() and not PAPER.fin_estimate and not DEFAULT.fin_estimate
+    assert PAPER == MpcConfig() and not PAPER.fin_estimate and DEFAULT.fin_estimate
     assert not Scenario(tuning="paper").fin_estimate_on
-    # off unless asked for (README: it leaves its range under sensor noise)
-    assert not Scenario().fin_estimate_on and Scenario(fin_estimate="on").fin_estimate_on
+    assert Scenario().fin_estimate_on and not Scenario(fin_estimate="off").fin_estimate_on
     assert make_controller("mpc-nmol", get_model("paper", 0.01), tuning="paper").fin is None
 
 

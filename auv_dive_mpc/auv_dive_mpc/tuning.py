@@ -134,12 +134,12 @@ PAPER = MpcConfig()
 #: offset_free: the observer's bias estimate enters the prediction and the
 #: steady-state target (issue 17; disturbance.py); without an estimate (e.g.
 #: the FOO, or a bare controller) the controller is the one above.
-#: fin_estimate stays off (``--fin-estimate on`` opts in, issue 17, fin.py): noise-free it
-#: holds fin lift x 0.25 / 0.5, but with 1 cm / 0.1 deg sensor noise it left its range
-#: (calm nominal depth RMS 0.019 -> 0.68 m, measured, README).
+#: fin_estimate: the online fin-effectiveness estimate F^ scales the input moves
+#: (issue 17, fin lift x 0.25 / 0.5; fin.py, filtered and gated: F^ = 1 exactly on the
+#: nominal hull, calm or in waves, with or without sensor noise, measured).
 DEFAULT = MpcConfig(Np=60, Nu=2, move_block=15, Tp=0.1, q_depth=0.1, q_pitch=1.0, r=10.0,
                     linearisation="affine", disturbance_ff=False, qp_solver="hildreth",
-                    hildreth_max_iter=1000, hildreth_polish=True, offset_free=True)
+                    hildreth_max_iter=1000, hildreth_polish=True, offset_free=True, fin_estimate=True)
 
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT}
 

@@ -171,10 +171,11 @@ class Scenario:
 
     @property
     def fin_estimate_on(self) -> bool:
-        """Online fin-effectiveness estimate (issue 17, auv_dive_msgs_py/fin.py): only with
-        ``--fin-estimate on`` (``auto`` = off: with sensor noise the estimate leaves its range,
-        measured, README); needs mpc-nmol."""
-        return self.fin_estimate == "on"
+        """Online fin-effectiveness estimate (issue 17, auv_dive_msgs_py/fin.py): on by default
+        with --tuning default and mpc-nmol, never implied by --tuning paper."""
+        if self.fin_estimate == "on":
+            return True
+        return self.fin_estimate == "auto" and self.tuning == "default" and self.controller == "mpc-nmol"
 
     @property
     def forecast_on(self) -> bool:
