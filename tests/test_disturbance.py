@@ -227,14 +227,16 @@ def test_offset_free_property_design_model():
         x = np.array([0.0, 0.0, 5.0, 0.0])
         obs.reset(x)
         u = 0.0
-        for k in range(20000):
+        # without the bias the hull leaves 5 m at once (2.6 m off at 10 s, 30 m at 40 s, where
+        # the QP falls back on most steps: 3.9 ms a step), so 20 s of it show the offset
+        for k in range(20000 if of == "on" else 2000):
             xh = obs.update(x[2:].copy(), u)
             ctrl.set_disturbance(getattr(obs, "d", None))
             u = ctrl.step(xh, np.array([5.0, 0.0])).delta
             x = base.step(x, u, b)
         out[of] = x
     assert abs(out["on"][2] - 5.0) < 2e-4, out["on"]      # 200 s: measured 4.5e-5
-    assert abs(out["off"][2] - 5.0) > 0.05, out["off"]
+    assert abs(out["off"][2] - 5.0) > 0.05, out["off"]     # 20 s: measured 9.4 m
 
 
 # --- scenario / CLI ---------------------------------------------------------------------

@@ -96,7 +96,9 @@ def test_fast_commands_equal_reference_on_recorded_states():
 @pytest.mark.slow
 def test_fast_commands_equal_reference_with_binding_pitch_rows():
     # pitch bounds inside the run's pitch range bind: the fast path must hand those steps over
-    sc = Scenario(case=1, duration=4.0)
+    # (2 s: every step of the dive start is handed over, measured; the mix of fast and full
+    # steps is checked by test_fast_equals_reference_on_recorded_states_quick)
+    sc = Scenario(case=1, duration=2.0)
     fast, full, taken, _ = _replay(sc, 0.7)
     assert np.max(np.abs(fast - full)) <= TOL
     assert taken < len(fast)              # the full path takes the steps with binding pitch rows
