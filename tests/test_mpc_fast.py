@@ -193,6 +193,7 @@ def test_fast_steps_solve_the_full_qp_clarabel():
     assert n_active >= 10
 
 
+@pytest.mark.slow
 def test_fast_equals_reference_with_the_load_forecast():
     # the forecast enters the fast path's banded solve, the reference path's cascade response
     fast, full, taken, log = _replay(Scenario(case=2, duration=2.5, observer="kf-wave", disturbance="forecast"))

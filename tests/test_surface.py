@@ -321,6 +321,7 @@ def test_case2_no_flight(seed):
         pytest.xfail(f"time broached {m['surface']['time_broached_s']:.2f} s > 0.5 s (start at z = 0)")
 
 
+@pytest.mark.slow
 def test_delta_stretching_leaves_always_wet_points_on_linear_theory():
     """A hull held at 5 m is below delta stretching's Hs/2 zone under every crest: its loads are
     linear theory's, bit for bit (whose mean is zero: so is the mean of a stationary flow's
