@@ -108,6 +108,11 @@ class ControllerBase:
         if self.fin is not None:
             self.fin.reset()
 
+    @property
+    def fin_gain(self) -> float:
+        """F^: the prediction's input matrix is F^ B (eq. 50-51; 1 without the estimate)."""
+        return 1.0 if self.fin is None else self.fin.F
+
     def forget_history(self) -> None:
         """The next estimate does not follow the last one (samples were missed): drop
         x^(k-1) and the fin estimator's sample chain; u(k-1), the warm start and F^ stay."""

@@ -98,11 +98,6 @@ class MpcNmol(ControllerBase):
             self.fin = FinEffectivenessEstimator(model)
 
     @property
-    def fin_gain(self) -> float:
-        """F^: the prediction's input matrix is F^ B (eq. 50-51; 1 without the estimate)."""
-        return 1.0 if self.fin is None else self.fin.F
-
-    @property
     def last_qp(self) -> QPInstance | None:
         """The QP of the last solved step (for cross-checks)."""
         if self._last is None or isinstance(self._last, QPInstance):
@@ -134,7 +129,7 @@ class MpcNmol(ControllerBase):
                 use_c = True
             v = hook.output_response(self._Abar, self._C)
             ref = hook.reference(ref)
-        B = self._B if self.fin is None else self._B * self.fin.F      # F^ B (fin.py)
+        B = self._B if self.fin is None else self._B * self.fin_gain   # F^ B (fin.py)
         pred = prediction_matrices(self._Abar, B, self._C, cfg.Np, cfg.Nu, c if use_c else None,
                                   cfg.move_block, v)
         free = pred.Psi @ xhat + pred.Gamma * self.u_prev + pred.offset
@@ -216,7 +211,7 @@ class MpcNmol(ControllerBase):
                 rth = th
             if hook.use_forecast:                # v(i) into the same banded solve
                 seq = hook.forcing_sequence(band.order)
-        fh = 1.0 if self.fin is None else self.fin.F             # F^ B (fin.py)
+        fh = self.fin_gain                                       # F^ B (fin.py)
         gu = up * fh
         r = [bi * gu + ci for bi, ci in zip(self._Bl, c)]        # B u(k-1) + c every step
         Xb = band.solve(xl, r, fh, seq)

@@ -220,7 +220,7 @@ class MpcSession:
         try:
             d = self.dist.pop(t_ns, None) if self.load_names is not None else None
             if self.state_bias is not None:
-                d = self.state_bias.update(xhat, self.ctrl.u_prev, getattr(self.ctrl, "fin_gain", 1.0))
+                d = self.state_bias.update(xhat, self.ctrl.u_prev, self.ctrl.fin_gain)
             self.ctrl.set_disturbance(d)
             res = self.ctrl.step(xhat, self._reference(t_ns))
             u = float(res.delta)

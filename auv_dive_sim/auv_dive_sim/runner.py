@@ -182,7 +182,7 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
                 sink.wave_estimate(t_ns, w_hat)
             log.wave_hat[k] = w_hat
         elif state_bias is not None:
-            d = state_bias.update(xhat, u_prev, getattr(controller, "fin_gain", 1.0))
+            d = state_bias.update(xhat, u_prev, controller.fin_gain)
         if sink is not None:
             sink.state_estimate(t_ns, xhat)
         if d is not None:
