@@ -128,3 +128,37 @@ def test_float_rk4_is_bit_for_bit_the_numpy_rk4(z0):
         a._x, b._x = xa, xb
         a.k = b.k = k + 1
         a.t = b.t = (k + 1) * a.Ts
+
+
+@pytest.mark.parametrize("sea", [SeaState(), SeaState(stretching="linear", beta_deg=150.0, seed=3),
+                                 SeaState(N=17, n_strips=5, beta_deg=90.0), SeaState(n_strips=1, seed=2),
+                                 SeaState(stretching="wheeler", seed=4)],
+                         ids=["default", "linear_head", "small_beam", "one_strip", "wheeler"])
+def test_deep_path_equals_the_per_strip_exponentials(sea, monkeypatch):
+    """Below the stretching zone the loads come from P_j = P_0 rho^j (``_deep_sums``): they
+    equal the per-(strip, component) exponentials of the general path to 1e-13 of their
+    scale, the deep path is taken exactly where every strip is below the zone, and never
+    with Wheeler stretching (which moves every point)."""
+    a, b = WaveField(sea), WaveField(sea)
+    b._deep_min = math.inf                       # b: always the general path
+    taken = []
+    deep = a._deep_sums
+    monkeypatch.setattr(a, "_deep_sums", lambda *args: (taken.append(True), deep(*args))[1])
+    rng = np.random.default_rng(23)
+    X = states(rng, 800)
+    ts = np.arange(800) * 0.01
+    got = np.array([np.concatenate(a.loads_and_surface(t, x)) for t, x in zip(ts, X)])
+    ref = np.array([np.concatenate(b.loads_and_surface(t, x)) for t, x in zip(ts, X)])
+    scale = np.max(np.abs(ref[:, :2]), axis=0)
+    assert scale[0] > 1.0                        # (one strip at x = 0 has no moment arm)
+    assert np.max(np.abs(got[:, :2] - ref[:, :2]) / np.maximum(scale, 1.0)) <= 1e-13
+    np.testing.assert_array_equal(got[:, 2:], ref[:, 2:])          # eta does not use the path
+    zone = {"delta": 0.5 * sea.Hs, "linear": 0.0}.get(sea.stretching)
+    if zone is None:
+        assert not taken
+        return
+    xmax = float(np.max(np.abs(a.x_strips)))
+    eta = got[:, 2:-1]
+    expect = [(x[2] - xmax * abs(math.sin(x[3])) >= zone
+               and float(np.min(x[2] - a.x_strips * math.sin(x[3]) + e)) >= a.strips.R) for x, e in zip(X, eta)]
+    assert len(taken) == sum(expect) > 100

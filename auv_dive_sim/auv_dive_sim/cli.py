@@ -11,6 +11,7 @@ import json
 import os
 import sys
 
+from auv_dive_msgs_py.blas import pin_blas_threads
 from auv_dive_msgs_py.errors import BadInput
 
 from auv_dive_msgs_py.model import PRESETS
@@ -464,6 +465,7 @@ def main(argv=None) -> int:
 
     try:
         args = build_parser().parse_args(argv)
+        pin_blas_threads()   # tiny matrices: a second BLAS thread only costs (auv_dive_msgs_py.blas)
         # SIGTERM / SIGHUP stop the whole command as Ctrl-C does (exit 130, files closed),
         # also after a graph has finished, while its results are written
         with sigterm_as_interrupt():

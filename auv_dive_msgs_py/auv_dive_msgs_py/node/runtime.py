@@ -11,6 +11,7 @@ import sys
 import time
 from typing import Any, Callable, Dict, Optional
 
+from ..blas import pin_blas_threads
 from ..errors import BadInput, as_integer
 from ..ros_env import ensure_ros_env
 from .params import check_ros_args, setup_params
@@ -49,6 +50,7 @@ def node_main(prog: str, build: Callable, args=None) -> int:
     stop (the recorder must close its bag first).
     """
     ensure_ros_env()
+    pin_blas_threads()      # tiny matrices: a second BLAS thread only costs (blas.py)
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 

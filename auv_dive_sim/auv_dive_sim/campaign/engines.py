@@ -15,8 +15,8 @@ import time
 import traceback
 
 # One BLAS/OpenMP thread per worker: N workers on N cores, not N x N threads.
-PIN_ENV = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
-                            "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")}
+from auv_dive_msgs_py.blas import PIN_ENV, pin_blas_threads
+
 ENGINES = ("local", "ray")
 
 
@@ -98,13 +98,7 @@ def _init_worker(seeds: dict | None = None) -> None:
         from auv_dive_observer import gain
 
         gain.seed_synth_cache(seeds)
-    os.environ.update(PIN_ENV)
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(limits=1)
-    except ImportError:
-        pass
+    pin_blas_threads(force=True)
 
 
 def run_serial(tasks: list, on_row) -> None:

@@ -312,7 +312,9 @@ class WaveField:
         The sums of the module docstring (eq. 7 with E5, E6, the stretching)
         written as real matrix products over (points x components), with the
         per-component phase e^{i(w_e t + phi)} from ``_phasor``; equal to
-        ``loads_and_surface_reference`` to rounding (tests/test_waves.py).
+        ``loads_and_surface_reference`` to rounding (tests/test_waves.py).  With the
+        whole hull below the stretching zone the attenuation separates in z and x
+        (``_deep_sums``: 3N exponentials instead of S N).
         """
         if self._calm:
             return np.zeros(2), np.zeros(self.strips.n + 1)
@@ -328,17 +330,20 @@ class WaveField:
         d = z - xs * st                                            # strip axis depth below z = 0
         s_imm = d + eta[:S]                                        # ... below the local surface
         wet = _min(s_imm) >= self._R
-        depth = self._kinematics_depth(d, s_imm, eta[:S])
-        # e^{-k_i depth_j}, (S, N): the one transcendental per (strip, component)
-        att = self._att
-        np.multiply(depth[:, None], self._negk_row, out=att)
-        np.exp(att, out=att)
-        # sum_i W_i e^{i psi0_i} (Cx + i Sx)_ji e^-kd_ji, re and im, for W = alpha w, alpha w^2:
-        # R = [Cx e^-kd | Sx e^-kd] [Vc | Vs]^T with the rows of Vc, Vs as in _init_fast
-        np.multiply(self._CxT, att, out=self._KC)
-        np.multiply(self._SxT, att, out=self._KS)
-        np.multiply(self._W4, phv.reshape(N, 2).T[self._cs_pick], out=self._V4)
-        R = self._K @ self._VT.T                                   # (S, 4): cos_v, sin_v, cos_a, sin_a
+        if wet and z - self._xmax * abs(st) >= self._deep_min and abs(st) <= self._st_sep:
+            R = self._deep_sums(z, st, phv)
+        else:
+            depth = self._kinematics_depth(d, s_imm, eta[:S])
+            # e^{-k_i depth_j}, (S, N): the one transcendental per (strip, component)
+            att = self._att
+            np.multiply(depth[:, None], self._negk_row, out=att)
+            np.exp(att, out=att)
+            # sum_i W_i e^{i psi0_i} (Cx + i Sx)_ji e^-kd_ji, re and im, for W = alpha w, alpha w^2:
+            # R = [Cx e^-kd | Sx e^-kd] [Vc | Vs]^T with the rows of Vc, Vs as in _init_fast
+            np.multiply(self._CxT, att, out=self._KC)
+            np.multiply(self._SxT, att, out=self._KS)
+            np.multiply(self._W4, phv.reshape(N, 2).T[self._cs_pick], out=self._V4)
+            R = self._K @ self._VT.T                               # (S, 4): cos_v, sin_v, cos_a, sin_a
         hb = self.cos_beta * st
         # w_up = -sin_v, a_up = -cos_a, u = cos_v, u_dot = -sin_a: the body z (down) components
         # v_n = -w_up ct + u hb and a_n = -a_up ct + u_dot hb, with the negations folded in, and
@@ -355,6 +360,41 @@ class WaveField:
         if not wet:  # f(s) = 1 exactly for s >= R: skip the circle-segment fraction when all are wet
             f = f * submerged_fraction(s_imm, self._R)
         return self._Wzm @ f, eta
+
+    def _deep_sums(self, z: float, st: float, phv: np.ndarray) -> np.ndarray:
+        """R = [cos_v, sin_v, cos_a, sin_a] per strip (as in ``loads_and_surface``) when every
+        strip's kinematics depth is its axis depth d_j = z - x_j sin(theta) (the hull below
+        the stretching zone, ``_deep_min``).
+
+        Then e^{-k d_j} e^{-i k x_j cos(beta)} = e^{-k z} P_j with
+        P_j = e^{k x_j (sin(theta) - i cos(beta))}, and the strips are equally spaced,
+        x_j = x_0 + j dx, so P_j = P_0 rho^j with rho = e^{k dx (sin(theta) - i cos(beta))}:
+        the rows of P come from products (doubling: rows n..2n-1 are rows 0..n-1 times
+        rho^n) and the step needs 3N exponentials instead of S N.  The powers carry
+        ~log2(S) roundings per entry (checked against the reference to 1e-12).
+        """
+        N, S = self.omega.size, self.strips.n
+        E3 = self._E3
+        c = self._deep_coef
+        c[0, 0], c[1, 0], c[2, 0] = self._x0 * st, self.dx * st, -z
+        np.multiply(c, self.k, out=E3)
+        np.exp(E3, out=E3)                              # e^{k x_0 st}, e^{k dx st}, e^{-k z}
+        P = self._P
+        np.multiply(self._Ex0, E3[0], out=P[0])
+        rho = E3[1] * self._Exdx
+        n = 1
+        while n < S:
+            m = min(n, S - n)
+            np.multiply(P[:m], rho, out=P[n:n + m])
+            n += m
+            if n < S:
+                rho = rho * rho
+        # weights W e^{-k z} e^{i psi0} for W = alpha w, alpha w^2, then one complex product:
+        # C[j] = sum_i P_ji cw_i, whose re/im are the cos/sin sums (cos_v, sin_v, cos_a, sin_a)
+        cw = self._cw
+        np.multiply(self._Wva, E3[2], out=self._cwr)
+        np.multiply(self._cwr, phv.view(np.complex128), out=cw)
+        return (P @ self._cwT).view(np.float64)
 
     def _kinematics_depth(self, d: np.ndarray, s_imm: np.ndarray, eta: np.ndarray) -> np.ndarray:
         """d'_j, the depth at which linear theory gives strip j's kinematics (module docstring).
@@ -400,6 +440,23 @@ class WaveField:
         self._cs_pick = np.array([[0, 1], [1, 0]], dtype=np.intp)
         self._V4 = np.empty((2, 2, 2, N))
         self._VT = self._V4.reshape(4, 2 * N)
+        # the deep path (``_deep_sums``): strip 0's phase factor, the per-strip step of it, buffers
+        self._xmax = float(np.max(np.abs(self.x_strips)))
+        # below this axis depth no strip is stretched: delta's zone Hs/2, linear's z = 0; Wheeler
+        # moves every point with the surface, so it never separates
+        self._deep_min = {"delta": self._Ds, "linear": 0.0}.get(self._stretching, math.inf)
+        # |sin theta| up to which e^{k x sin theta} and its powers stay far from overflow
+        kx = float(np.max(self.k)) * self._xmax
+        self._st_sep = 300.0 / kx if kx > 0 else math.inf
+        self._x0 = float(self.x_strips[0])
+        self._Ex0 = self._Ex[:, 0].copy()
+        self._Exdx = np.exp(-1j * self.k * (self.dx * self.cos_beta))
+        self._E3 = np.empty((3, N))
+        self._deep_coef = np.empty((3, 1))
+        self._P = np.empty((S, N), complex)
+        self._cwr = np.empty((2, N))
+        self._cwT = np.empty((N, 2), complex)
+        self._cw = self._cwT.T
         self._ph_t = math.nan      # time of the cached phasor
         self._ph = None
         self._ph_t0 = math.nan     # anchor time (exact trig) and steps since it
