@@ -35,6 +35,16 @@ class FinScaledInput:
     def __getattr__(self, name):
         return getattr(self.inner, name)
 
+    # read every step (runner, observer session): explicit, not through __getattr__,
+    # whose failed normal lookup first costs ~1 us
+    @property
+    def last_fault(self):
+        return self.inner.last_fault
+
+    @property
+    def d(self):
+        return self.inner.d
+
     def reset(self, x0=None) -> None:
         self.fin.reset()
         self.inner.reset(x0)

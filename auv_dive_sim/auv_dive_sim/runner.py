@@ -150,6 +150,7 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
     # (issue 16: the bookkeeping was a third of a step).
     measure, plant_step, ctrl_step, set_dist = sensors.measure, plant.step, controller.step, controller.set_disturbance
     obs_update = None if observer is None else observer.update
+    load_estimate = observer.load_estimate if has_load else None
     ramped = sc.depth_ref_rate > 0
     Lx, Ly, Lxh, Lcmd, Ldelta, Lwave = log.x, log.y, log.xhat, log.delta_cmd, log.delta, log.wave
     Lsolve, Lit, Lconv, Lviol, Lsea, Lzref = (log.solve_time_us, log.qp_iterations, log.converged,
@@ -176,7 +177,7 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
         d = None
         if has_load:
             d = observer.d
-            w_hat = observer.load_estimate()
+            w_hat = load_estimate()
             if sink is not None:
                 sink.disturbance_state(t_ns, observer.load_model.names, d)
                 sink.wave_estimate(t_ns, w_hat)
