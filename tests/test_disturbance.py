@@ -46,6 +46,19 @@ def test_oscillators_match_the_simulated_loads():
     assert abs(f[np.argmax(Ps)] - oz.omega0) < 0.2
 
 
+def test_oscillator_identification_is_memoised_and_equal_to_a_fresh_fit():
+    from auv_dive_msgs_py import loadmodel as lm
+    from auv_dive_msgs_py.model import RemusCoefficients
+
+    args = (0.7, 30.0, 1.51, 4.0)
+    first = identify_oscillators(*args)
+    assert identify_oscillators(np.float64(0.7), 30, 1.51, 4.0) is first       # the same key
+    we, SZ, SM = encounter_load_spectra(*args)
+    assert first == (lm._fit("Z_wave", we, SZ), lm._fit("M_wave", we, SM))
+    other = identify_oscillators(*args, RemusCoefficients(hull_diameter=0.25))  # a different hull
+    assert other != first
+
+
 def test_oscillator_discretisation_stationary_variance():
     oz, _ = identify_oscillators(0.88, 45.0, 1.51, 5.0)
     Ad, Qd = oz.discrete(0.01)

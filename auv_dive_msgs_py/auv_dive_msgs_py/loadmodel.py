@@ -43,6 +43,7 @@ and the NROO's coordinate change stays T = I (eq. 71).  Pure numpy/scipy.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -167,7 +168,17 @@ def _fit(name: str, we: np.ndarray, S: np.ndarray) -> Oscillator:
 
 def identify_oscillators(Hs: float, beta_deg: float, U: float, depth: float,
                          hull: RemusCoefficients | None = None) -> tuple[Oscillator, Oscillator]:
-    """(Z oscillator, M oscillator) identified from the sea state (module doc)."""
+    """(Z oscillator, M oscillator) identified from the sea state (module doc).
+
+    Memoised on its (hashable, frozen) arguments: the spectra take ~75 ms on a
+    60,001-point grid, and the observer and the controller of a run, and every run
+    of a sweep worker with the same design sea, ask for the same pair."""
+    return _identify_oscillators(float(Hs), float(beta_deg), float(U), float(depth), hull)
+
+
+@functools.lru_cache(maxsize=64)
+def _identify_oscillators(Hs: float, beta_deg: float, U: float, depth: float,
+                          hull: RemusCoefficients | None) -> tuple[Oscillator, Oscillator]:
     we, SZ, SM = encounter_load_spectra(Hs, beta_deg, U, depth, hull)
     return _fit("Z_wave", we, SZ), _fit("M_wave", we, SM)
 
