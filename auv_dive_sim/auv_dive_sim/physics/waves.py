@@ -327,10 +327,17 @@ class WaveField:
         # eta_j = sum alpha Re(e^{i psi0} e^{-i k x_j cos beta}) = sum alpha (c Cx - s Sx): one product
         eta = self._Heta @ phv                                     # (S + 1,)
         xs = self.x_strips
-        d = z - xs * st                                            # strip axis depth below z = 0
-        s_imm = d + eta[:S]                                        # ... below the local surface
-        wet = _min(s_imm) >= self._R
-        if wet and z - self._xmax * abs(st) >= self._deep_min and abs(st) <= self._st_sep:
+        # the shallowest strip axis, min_j (z - x_j sin theta) to the bit (rounding is monotone)
+        dmin = z - self._xmax * abs(st)
+        deep = dmin >= self._deep_min and abs(st) <= self._st_sep
+        if deep and dmin + float(_min(eta[:S])) >= self._R:
+            # every s_j = d_j + eta_j >= dmin + min(eta) >= R: all wet, without forming d or s
+            wet = True
+        else:
+            d = z - xs * st                                        # strip axis depth below z = 0
+            s_imm = d + eta[:S]                                    # ... below the local surface
+            wet = _min(s_imm) >= self._R
+        if wet and deep:
             R = self._deep_sums(z, st, phv)
         else:
             depth = self._kinematics_depth(d, s_imm, eta[:S])
@@ -349,7 +356,9 @@ class WaveField:
         # v_n = -w_up ct + u hb and a_n = -a_up ct + u_dot hb, with the negations folded in, and
         # the inertia coefficient rho Cm A on a_n: one (2 x 4) (4 x S) product gives [v_n; Cm rho A a_n]
         cm = self._cm
-        va = np.array([[hb, ct, 0.0, 0.0], [0.0, 0.0, cm * ct, -cm * hb]]) @ R.T
+        c = self._va_coef                                          # zeros where written 0.0
+        c[0, 0], c[0, 1], c[1, 2], c[1, 3] = hb, ct, cm * ct, -cm * hb
+        va = c @ R.T
         v_s = w - xs * q
         v_rel = va[0] - v_s
         drag = v_rel * np.abs(v_rel)
@@ -442,6 +451,7 @@ class WaveField:
         self._VT = self._V4.reshape(4, 2 * N)
         # the deep path (``_deep_sums``): strip 0's phase factor, the per-strip step of it, buffers
         self._xmax = float(np.max(np.abs(self.x_strips)))
+        self._va_coef = np.zeros((2, 4))
         # below this axis depth no strip is stretched: delta's zone Hs/2, linear's z = 0; Wheeler
         # moves every point with the surface, so it never separates
         self._deep_min = {"delta": self._Ds, "linear": 0.0}.get(self._stretching, math.inf)
