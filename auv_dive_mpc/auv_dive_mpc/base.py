@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -19,7 +19,11 @@ from auv_dive_msgs_py.errors import BadInput
 from .constraints import ConstraintBuilder
 from .tuning import MpcConfig
 
-__all__ = ['ControllerBase', 'StepResult', 'FEAS_TOL']
+__all__ = ['ControllerBase', 'StepResult', 'FEAS_TOL', 'result']
+
+# the native float64 dtype: an identity test is cheaper than dtype == np.float64 (another
+# byte order fails it and takes the general conversion, which gives the same numbers)
+_F64 = np.dtype(np.float64)
 
 #: Post-solve feasibility tolerance on M du <= gamma (rad or m).
 FEAS_TOL = 1e-7
@@ -47,6 +51,30 @@ class StepResult:
     solve_time_us: float
     status: str
     du: np.ndarray | None = None     # planned increments per prediction step
+
+
+_new_result = object.__new__
+# the slot descriptors of StepResult's fields, in field order: setting them directly skips the
+# frozen dataclass's per-field object.__setattr__ (the controller's per-step result, ``result``)
+_RESULT_SLOTS = tuple(StepResult.__dict__[f].__set__ for f in StepResult.__slots__)
+assert StepResult.__slots__ == tuple(f.name for f in fields(StepResult))
+
+
+def result(delta: float, iterations: int, converged: bool, active: int, max_violation: float,
+           fallback, solve_time_us: float, status: str, du=None) -> StepResult:
+    """``StepResult(...)`` of these fields (positional, in field order), built faster."""
+    r = _new_result(StepResult)
+    s0, s1, s2, s3, s4, s5, s6, s7, s8 = _RESULT_SLOTS
+    s0(r, delta)
+    s1(r, iterations)
+    s2(r, converged)
+    s3(r, active)
+    s4(r, max_violation)
+    s5(r, fallback)
+    s6(r, solve_time_us)
+    s7(r, status)
+    s8(r, du)
+    return r
 
 
 class ControllerBase:
@@ -78,6 +106,7 @@ class ControllerBase:
         self.qvec = q
         self.cons = ConstraintBuilder(Np, config.Nu, self.du_max, self.u_min, self.u_max, bounds,
                                       config.move_block)
+        self._ref_ok = None        # (config, [z, theta]) of the last reference check_reference passed
         self.disturbance = None    # a disturbance.DisturbanceHook (attach_load_model)
         self.fin = None            # a fin.FinEffectivenessEstimator (MpcNmol, config.fin_estimate)
         self.reset()
@@ -159,13 +188,17 @@ class ControllerBase:
     # ---- helpers ---------------------------------------------------------
     def check_reference(self, ref) -> np.ndarray:
         """[z_ref, theta_ref] as floats inside this tuning's output bounds, or BadInput."""
-        if type(ref) is np.ndarray and ref.dtype == np.float64 and ref.shape == (2,):
+        if type(ref) is np.ndarray and ref.dtype is _F64 and ref.shape == (2,):
             r = ref                  # what asarray/reshape would return (the same numbers)
         else:
             r = np.asarray(ref, dtype=float).reshape(-1)
             if r.shape != (2,):
                 raise BadInput(f"reference must be two finite numbers [z_ref, theta_ref], got {ref!r}")
-        z, th = r.tolist()
+        zt = r.tolist()
+        ok = self._ref_ok
+        if ok is not None and ok[1] == zt and ok[0] is self.config:
+            return r                 # checked last time against these bounds (a fixed set point)
+        z, th = zt
         # checks in floats: np.isfinite/np.all cost more than the rest of this check
         if not (math.isfinite(z) and math.isfinite(th)):
             raise BadInput(f"reference must be two finite numbers [z_ref, theta_ref], got {ref!r}")
@@ -174,6 +207,7 @@ class ControllerBase:
             raise BadInput(f"theta_ref {th:.6g} rad outside the pitch bounds [{c.theta_min_rad:.6g}, {c.theta_max_rad:.6g}]")
         if (c.z_min is not None and z < c.z_min) or (c.z_max is not None and z > c.z_max):
             raise BadInput(f"z_ref {z:.6g} m outside the depth bounds [{c.z_min}, {c.z_max}]")
+        self._ref_ok = (c, zt)
         return r
 
     def _apply(self, du0: float) -> float:
@@ -196,17 +230,18 @@ class ControllerBase:
         """
         t0 = time.perf_counter_ns()
         ref = self.check_reference(ref)
-        if type(xhat) is np.ndarray and xhat.dtype == np.float64 and xhat.ndim == 1:
+        if type(xhat) is np.ndarray and xhat.dtype is _F64 and xhat.ndim == 1:
             x = xhat                 # asarray/reshape would give a view of the same numbers
         else:
             x = np.asarray(xhat, dtype=float).reshape(-1)
-        if x.shape != (4,) or not _all_finite(x.tolist()):
+        xl = x.tolist()
+        if len(xl) != 4 or not _all_finite(xl):
             self.x_prev = None
             if self.fin is not None:
                 self.fin.forget_history()
             return self._hold(t0, "nonfinite-state")
         if self.fin is not None:       # F^ from x^(k) and this controller's u(k-1) (fin.py)
-            self.fin.update(x, self.u_prev)
+            self.fin.update(xl, self.u_prev)
         return self._step(x, ref, t0)
 
     def _hold(self, t0: int, reason: str) -> StepResult:

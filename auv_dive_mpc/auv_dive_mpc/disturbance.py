@@ -43,6 +43,7 @@ from auv_dive_msgs_py.loadmodel import LoadModel
 
 #: Bound on the target pitch (rad): a diverging bias estimate must not ask for a loop.
 THETA_TARGET_MAX = np.deg2rad(45.0)
+_TH_MAX = float(THETA_TARGET_MAX)        # the same bound as a Python float (theta_of, per step)
 #: Time constant of the state-based bias estimator (s).  Measured (Case 1, fin lift x 2):
 #: 2 s chases the delta-proportional fin error late (z(60) - 5 = +0.067 m, 0.23 m after
 #: 40 s), 1 s: -0.059 / 0.12 m, 0.5 s: -0.017 / 0.056 m; 4 s: +0.30 / 0.37 m.
@@ -90,29 +91,39 @@ class SteadyTarget:
         self.D2 = np.asarray(model.D, float)[:2]
         (self.d00, self.d01), (self.d10, self.d11) = self.D2.tolist()
         self.n0, self.n1 = float(n[0]), float(n[1])
+        # theta_of's per-sign constants: (sign, 2 a2, 4 a2), or (sign, None, None) where the
+        # quadratic degenerates (|a2| < 1e-300: the linear root); the same numbers it formed per call
+        al = self.alpha
+        self._al2, self._nal = al * al, -al
+        self._signs = []
+        for sgn in (1.0, -1.0):
+            a2 = self.gamma + sgn * self.beta
+            self._signs.append((sgn, None, None) if abs(a2) < 1e-300 else (sgn, 2 * a2, 4 * a2))
 
     def theta(self, b) -> float:
         return self.theta_of(float(self.n @ (self.D2 @ b)))
 
     def theta_of(self, eps: float) -> float:
-        """``theta`` given eps = n.(D b) (the step's hot path forms it in floats)."""
-        al, be, ga = self.alpha, self.beta, self.gamma
-        lin = -eps / al
+        """``theta`` given eps = n.(D b) (the step's hot path forms it in floats).
+
+        Roots of alpha theta + a2 theta^2 + eps = 0 on each sign (a2 = gamma +- beta): of those
+        on their sign's side, the one nearest the linear root -eps/alpha (itself if none)."""
+        lin = -eps / self.alpha
         best = lin
-        for sgn in (1.0, -1.0):
-            a2 = ga + sgn * be
-            if abs(a2) < 1e-300:
-                roots = [lin]
+        al2, nal = self._al2, self._nal
+        for sgn, ta2, fa2 in self._signs:
+            if ta2 is None:
+                roots = (lin,)
             else:
-                disc = al * al - 4 * a2 * eps
+                disc = al2 - fa2 * eps
                 if disc < 0:
                     continue
                 r = math.sqrt(disc)
-                roots = [(-al + r) / (2 * a2), (-al - r) / (2 * a2)]
+                roots = ((nal + r) / ta2, (nal - r) / ta2)
             for th in roots:
                 if th * sgn >= 0 and (best is lin or abs(th - lin) < abs(best - lin)):
                     best = th
-        return min(max(best, -THETA_TARGET_MAX), THETA_TARGET_MAX)
+        return min(max(best, -_TH_MAX), _TH_MAX)
 
 
 class DisturbanceHook:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import FEAS_TOL, ControllerBase, StepResult
+from .base import FEAS_TOL, ControllerBase, StepResult, result
 from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
 
 from .hildreth import QPResult, hildreth, hildreth2, solve_exact
@@ -33,9 +33,8 @@ from .tuning import MpcConfig
 
 #: Slack of Hildreth's unconstrained check, step (d) (hildreth's default feas_tol).
 _UNC_TOL = 1e-12
-# the ufunc reductions: ndarray.max()/min() add a Python wrapper (~1.5 us each here)
+# the ufunc reduction: ndarray.max() adds a Python wrapper (~1.5 us here)
 _max = np.maximum.reduce
-_min = np.minimum.reduce
 
 
 
@@ -80,10 +79,19 @@ class MpcNmol(ControllerBase):
             self._qfull = np.zeros(band.n)
             for o, row in enumerate(band.rows):
                 self._qfull[nx + row::nx] = self.qvec[o::p]
-            # (XT's columns of the output, y_min, y_max) per bounded output (eq. 55)
-            self._fast_bounds = [(band.XT[:, nx + band.rows[o]::nx], ymin, ymax)
-                                 for (o, ymin, ymax) in self.output_bounds]
-            self._w = np.ones(Nu + 1)
+            # eq. (58)'s products land in fixed buffers (no temporaries)
+            self._XTq = np.empty_like(band.XT)
+            self._Z = np.empty((Nu + 1, band.Xb.shape[1]))
+            # The output rows of eq. (55) at the minimiser, per bounded output o: the rows of Xb.T
+            # (Theta_0, free, Theta_1.., masks) at y_o's states, times W_o = [[du, -y_max at o's
+            # mask], [-du, y_min at o's mask]] (du in Xb.T's row order, 1 for the free response):
+            # y_o - y_max and y_min - y_o in one product, all <= 0 in one reduction.
+            self._fast_bounds = []
+            for (o, ymin, ymax) in self.output_bounds:
+                Wo = np.zeros((2, band.Xb.shape[1]))
+                Wo[0, 1], Wo[1, 1] = 1.0, -1.0
+                Wo[0, Nu + 1 + o], Wo[1, Nu + 1 + o] = -ymax, ymin
+                self._fast_bounds.append((Wo, band.Xb.T[:, nx + band.rows[o]::nx]))
         self._A2 = self._A[:2, :2].ravel().tolist()
         self._Gl = self._G.tolist()
         self._theta_rows = [0] + list(range(2, Nu + 1))          # Theta_j's row in BandPrediction.XT
@@ -92,6 +100,9 @@ class MpcNmol(ControllerBase):
         self._box_l1 = self.cons.box_l1.tolist()
         self._rate_gamma = [self.du_max] * (2 * Nu)
         self._box_rows = {}          # kept input rows (tuple) -> (rows as pairs, M, index)
+        # u(k-1) at least this far inside both input bounds: no input row is kept (``_box``)
+        self._box_l1_max = max(self._box_l1)
+        self._box_none = None
         if config.fin_estimate:      # F^ scales B in the prediction (auv_dive_msgs_py.fin)
             from auv_dive_msgs_py.fin import FinEffectivenessEstimator
 
@@ -157,15 +168,26 @@ class MpcNmol(ControllerBase):
         box (eq. 54, the same test as ``ConstraintBuilder.build``) and the rate rows."""
         Nu = self.config.Nu
         lo, hi = u_prev - self.u_min, self.u_max - u_prev
+        if lo >= self._box_l1_max and hi >= self._box_l1_max:   # the usual case: rate rows only
+            rows = self._box_none
+            if rows is None:
+                rows = self._box_none = self._box_rows_of(())
+            return rows, rows[0], rows[1], rows[2], self._rate_gamma
         l1 = self._box_l1
         keep = tuple(i for i in range(2 * Nu) if l1[i] > (lo if i < Nu else hi))
+        rows = self._box_rows_of(keep)
+        gamma = [lo if i < Nu else hi for i in keep] + self._rate_gamma
+        return rows, rows[0], rows[1], rows[2], gamma
+
+    def _box_rows_of(self, keep: tuple):
+        """(rows of M as pairs, M, index) of the kept input rows ``keep`` and the rate rows (cached)."""
         rows = self._box_rows.get(keep)
         if rows is None:
+            Nu = self.config.Nu
             idx = np.concatenate([np.array(keep, dtype=np.intp), np.arange(2 * Nu, 4 * Nu)])
             M = np.ascontiguousarray(self.cons.M_box[idx])
             rows = self._box_rows[keep] = (M.tolist(), M, idx)
-        gamma = [lo if i < Nu else hi for i in keep] + self._rate_gamma
-        return rows, rows[0], rows[1], rows[2], gamma
+        return rows
 
     def _fast(self, xhat: np.ndarray, ref: np.ndarray) -> StepResult | None:
         """The step's QP solved with the input and rate rows only, accepted when its
@@ -216,7 +238,9 @@ class MpcNmol(ControllerBase):
         r = [bi * gu + ci for bi, ci in zip(self._Bl, c)]        # B u(k-1) + c every step
         Xb = band.solve(xl, r, fh, seq)
         # rows [Theta_0, y_free, Theta_1..]' Q [Theta_0, y_free, Theta_1.. | output masks]
-        Z = ((band.XT * self._qfull) @ Xb).tolist()
+        XTq = self._XTq
+        np.multiply(band.XT, self._qfull, out=XTq)
+        Z = np.dot(XTq, Xb, out=self._Z).tolist()
         rr = cfg.r
         if Nu == 2 and self._p == 2:                             # eq. (58) written out
             Z0, Z1, Z2 = Z
@@ -245,13 +269,13 @@ class MpcNmol(ControllerBase):
         if not (viol <= FEAS_TOL and math.isfinite(sum(du))):
             return None
         # predicted outputs at the minimiser: the output rows of eq. (55) must hold
-        w = self._w                                              # rows of XT: Theta_0, free, Theta_1..
-        w[0] = du[0]
-        for j in range(1, Nu):
-            w[1 + j] = du[j]
-        for XTo, lo, hi in self._fast_bounds:
-            t = w @ XTo                                          # y_o(k+1..k+Np) at the minimiser
-            if not (_max(t) <= hi and _min(t) >= lo):
+        for Wo, XTo in self._fast_bounds:                       # (see __init__)
+            Wo[0, 0] = du[0]
+            Wo[1, 0] = -du[0]
+            for j in range(1, Nu):
+                Wo[0, 1 + j] = du[j]
+                Wo[1, 1 + j] = -du[j]
+            if not _max(np.dot(Wo, XTo), axis=None) <= 0.0:  # y_o(k+1..k+Np) inside [y_min, y_max]
                 return None
         # lam_full = 0 but these rows (formed when read, see ControllerBase.lam_full)
         self._lam_rows = (key, idx, [0.0] * len(idx) if lam is None else lam)
@@ -307,8 +331,8 @@ class MpcNmol(ControllerBase):
             out = self._fast(x, ref)
             if out is not None:
                 delta, it, active, viol, status, du = out
-                return StepResult(delta, it, True, active, viol, None,
-                                  (time.perf_counter_ns() - t0) / 1e3, status, np.array(du))
+                return result(delta, it, True, active, viol, None,
+                              (time.perf_counter_ns() - t0) / 1e3, status, np.array(du))
         qp, cons, _pred, _free = self.build_qp(x, ref)
         self.last_qp = qp
         if not (np.all(np.isfinite(qp.E)) and np.all(np.isfinite(qp.F))

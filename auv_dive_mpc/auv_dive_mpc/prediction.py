@@ -206,6 +206,9 @@ class BandPrediction:
         self.theta0 = self.Xb[:, 0]
         self.x0 = self.Xb[:nx, 1]
         self.forcing = self.Xb[nx:, 1].reshape(Np, nx)
+        # (state k, its x(0) entry's row, its forcing column): solve writes them one by one
+        # (numpy item sets and strided fills cost less than reordering lists and broadcasting)
+        self._rhs = [(k, pos[k], self.forcing[:, pos[k]]) for k in range(nx)]
         # column 1 + j (j >= 1) = column 0 delayed by j b steps (top rows stay 0)
         self._shifts = [(self.Xb[nx * j * block:, 1 + j], self.Xb[:n - nx * j * block, 0])
                         for j in range(1, Nu)]
@@ -236,16 +239,18 @@ class BandPrediction:
         ``gain`` scales B in the Theta columns (the input gain F^ B, auv_dive_msgs_py.fin;
         the caller scales the B u(k-1) of ``forcing`` alike).  ``sequence`` (Np, nx), in
         ``order``: a known input v(i) added to r(i) (the load forecast, disturbance.py)."""
-        o = self.order
         if gain == 1.0:
             self.theta0[:] = self.R0
         else:
             np.multiply(self.R0, gain, out=self.theta0)
-        self.x0[:] = [x0[k] for k in o]
-        self.forcing[:] = [forcing[k] for k in o]
+        X1 = self.X[:, 1]
+        for k, row, col in self._rhs:
+            X1[row] = x0[k]
+            col.fill(forcing[k])
         if sequence is not None:
             self.forcing += sequence
-        out, info = dtbtrs(self.ab, self.X, uplo="L", diag="U", overwrite_b=1)
+        # positional arguments (uplo, trans, diag, overwrite_b): f2py parses them faster
+        out, info = dtbtrs(self.ab, self.X, "L", "N", "U", 1)
         if info != 0:
             raise np.linalg.LinAlgError(f"dtbtrs info {info}")
         if out is not self.X:                   # f2py copied after all: keep Xb the result

@@ -185,6 +185,10 @@ class FinEffectivenessEstimator:
         return w, (th1 - th0) / (Ts * self.kq)
 
     def update(self, xhat, u_prev: float) -> float:
+        """F^ after the sample x^(k) (any indexable of 4 numbers; only z^, theta^ are read) and u(k-1).
+
+        Pure Python floats with the attributes read once into locals (this runs every
+        control step; the arithmetic is that of the module doc, in the same order)."""
         z, th = float(xhat[2]), float(xhat[3])
         if not (math.isfinite(z) and math.isfinite(th) and math.isfinite(u_prev)):
             self.forget_history()
@@ -200,53 +204,76 @@ class FinEffectivenessEstimator:
                 a = self.a_pf
                 v0, v1, v2 = z, th, u_prev
                 for st in pf:
-                    st[0] += a * (v0 - st[0])
-                    st[1] += a * (v1 - st[1])
-                    st[2] += a * (v2 - st[2])
-                    v0, v1, v2 = st
+                    s0, s1, s2 = st
+                    v0 = s0 + a * (v0 - s0)
+                    v1 = s1 + a * (v1 - s1)
+                    v2 = s2 + a * (v2 - s2)
+                    st[0] = v0
+                    st[1] = v1
+                    st[2] = v2
             z, th, u_prev = pf[-1]
         y, us = self._y, self._u
         y.append((z, th))
         us.append(u_prev)      # u(k-1): the input over [k-1, k)
-        if len(y) < 3:
+        n = len(y)
+        if n < 3:
             return self.F
-        if len(y) > 3:
+        if n > 3:
             del y[0], us[0]
         (z0, th0), (z1, th1), (z2, th2) = y
         u = us[1]                     # u over [k-2, k-1)
-        w0, q0 = self._wq(z0, th0, z1, th1)
-        w1, q1 = self._wq(z1, th1, z2, th2)
+        # W, Q of the two sample intervals (``_wq``, written out)
+        Ts = self.Ts
+        kzw = self.kzw
+        kq_ts = Ts * self.kq
+        if self.linear_kinematics:
+            U = self.U
+            w0 = ((z1 - z0) / Ts + U * th0) / kzw
+            w1 = ((z2 - z1) / Ts + U * th1) / kzw
+        else:
+            U = self.U
+            thm = 0.5 * (th0 + th1)
+            w0 = ((z1 - z0) / Ts + U * math.sin(thm)) / (kzw * math.cos(thm))
+            thm = 0.5 * (th1 + th2)
+            w1 = ((z2 - z1) / Ts + U * math.sin(thm)) / (kzw * math.cos(thm))
+        q0 = (th1 - th0) / kq_ts
+        q1 = (th2 - th1) / kq_ts
         (a00, a01, a02, a03), (a10, a11, a12, a13) = self.A2
-        G = self.G
+        (g00, g01, g02), (g10, g11, g12) = self.G
         b0, b1, b2 = w0 * abs(w0), q0 * abs(q0), w0 * q0
         B0, B1 = self.B2
         ew = w1 - (a00 * w0 + a01 * q0 + a02 * z0 + a03 * th0
-                   + G[0][0] * b0 + G[0][1] * b1 + G[0][2] * b2 + B0 * u)
+                   + g00 * b0 + g01 * b1 + g02 * b2 + B0 * u)
         eq = q1 - (a10 * w0 + a11 * q0 + a12 * z0 + a13 * th0
-                   + G[1][0] * b0 + G[1][1] * b1 + G[1][2] * b2 + B1 * u)
+                   + g10 * b0 + g11 * b1 + g12 * b2 + B1 * u)
         lp = self._lp
         if lp is None:                # start the high-pass at the first residual (no step)
             self._lp = [ew, eq, u]
             return self.F
         a = self.a_hp
-        lp[0] += a * (ew - lp[0])
-        lp[1] += a * (eq - lp[1])
-        lp[2] += a * (u - lp[2])
-        uh = u - lp[2]
+        l0, l1, l2 = lp
+        l0 += a * (ew - l0)
+        l1 += a * (eq - l1)
+        l2 += a * (u - l2)
+        lp[0] = l0
+        lp[1] = l1
+        lp[2] = l2
+        uh = u - l2
         if (z_now >= self.z_min and abs(th_now) <= self.theta_max and abs(uh) >= self.u_excite
                 and self._age > self.warmup):
             lam = self.lam
-            ewh, eqh = ew - lp[0], eq - lp[1]
-            sh = (B0 * ewh + B1 * eqh) / self.b2          # along B: (F - 1) U_h + unexplained
-            ph = (B1 * ewh - B0 * eqh) / self.b2          # orthogonal to B: no fin error there
-            self.R = lam * self.R + uh * uh
-            self.S = lam * self.S + uh * sh
-            self.Es = lam * self.Es + sh * sh
-            self.Ep = lam * self.Ep + ph * ph
+            ewh, eqh = ew - l0, eq - l1
+            nb = self.b2
+            sh = (B0 * ewh + B1 * eqh) / nb          # along B: (F - 1) U_h + unexplained
+            ph = (B1 * ewh - B0 * eqh) / nb          # orthogonal to B: no fin error there
+            R = self.R = lam * self.R + uh * uh
+            S = self.S = lam * self.S + uh * sh
+            Es = self.Es = lam * self.Es + sh * sh
+            Ep = self.Ep = lam * self.Ep + ph * ph
             self.N = lam * self.N + 1.0
             self.samples += 1
             # consistency gate (module doc): rho^2 = S^2/(R E_s) and the orthogonal share
-            if (self.R >= self.info_min and self.N >= self.n_min and self.S * self.S >= self.rho2_min * self.R * self.Es
-                    and self.Ep <= self.perp_max * self.Es):
-                self.F = min(max(1.0 + self.S / self.R, self.f_min), self.f_max)
+            if (R >= self.info_min and self.N >= self.n_min and S * S >= self.rho2_min * R * Es
+                    and Ep <= self.perp_max * Es):
+                self.F = min(max(1.0 + S / R, self.f_min), self.f_max)
         return self.F
