@@ -247,13 +247,13 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
     costs O(1) instead of O(m): the same Gauss-Seidel iterates, without H."""
     i00, i01, i10, i11 = Einv
     e0, e1 = eta
+    isf = math.isfinite
     m = len(M)
     P = []                                                          # columns of E^-1 M'
     rows = []
     lam = []
     u0, u1 = e0, e1
-    for i in range(m):
-        a, b = M[i]
+    for i, (a, b) in enumerate(M):
         p0 = i00 * a + i01 * b
         p1 = i10 * a + i11 * b
         P.append((p0, p1))
@@ -261,7 +261,7 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
         if hii > ZERO_ROW:                                          # empty rows never divide (E11)
             rows.append((i, a, b, gamma[i], p0, p1, hii))
         li = lam0[i]
-        if li > 0.0 and math.isfinite(li):
+        if li > 0.0 and isf(li):
             lam.append(li)
             u0 -= p0 * li
             u1 -= p1 * li
@@ -291,10 +291,10 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
         if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
             converged = True
             break
-        if not math.isfinite(nsq):
+        if not isf(nsq):
             break
         if polish:
-            support = tuple([i for i in range(m) if lam[i] > 0.0])
+            support = tuple([i for i, li in enumerate(lam) if li > 0.0])
             if support and support == last and support not in tried:
                 tried.add(support)
                 pl = _polish2(eta, P, M, gamma, support, polish_feas_tol)
@@ -303,7 +303,7 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
                     converged = polished = True
                     break
             last = support
-    if not all(map(math.isfinite, lam)):
+    if not all(map(isf, lam)):
         lam = [0.0] * m
         converged = False
         polished = True

@@ -87,6 +87,7 @@ class MpcNmol(ControllerBase):
             # mask], [-du, y_min at o's mask]] (du in Xb.T's row order, 1 for the free response):
             # y_o - y_max and y_min - y_o in one product, all <= 0 in one reduction.
             self._fast_bounds = []
+            self._blk = band._blk        # Abar[:2, :2] in every block of T (BandPrediction.set_block)
             for (o, ymin, ymax) in self.output_bounds:
                 Wo = np.zeros((2, band.Xb.shape[1]))
                 Wo[0, 1], Wo[1, 1] = 1.0, -1.0
@@ -213,7 +214,11 @@ class MpcNmol(ControllerBase):
         G = self._Gl
         j00, j01, j10, j11 = g_jacobian_rows(G, x1, x2)          # eq. (43)-(44)
         a00, a01, a10, a11 = self._A2
-        band.set_block(a00 + j00, a01 + j01, a10 + j10, a11 + j11)
+        b00, b01, b10, b11 = self._blk                           # band.set_block, inline
+        b00.fill(-(a00 + j00))
+        b01.fill(-(a01 + j01))
+        b10.fill(-(a10 + j10))
+        b11.fill(-(a11 + j11))
         if self._affine:                                         # E4: c = g(x^) - dg/dx x^
             g0, g1 = g_rows(G, x1, x2)
             c = [g0 - (j00 * x1 + j01 * x2), g1 - (j10 * x1 + j11 * x2), 0.0, 0.0]
@@ -224,18 +229,21 @@ class MpcNmol(ControllerBase):
             if w is not None:
                 c = [ci + wi for ci, wi in zip(c, w.tolist())]
         rz, rth = ref.tolist()
-        seq = None
+        seq = cb = None
         hook = self.disturbance
-        if hook is not None and hook.active:      # the load estimate (disturbance.py)
+        if hook is not None and hook.d is not None:   # the load estimate (disturbance.py)
             cb, th = hook.fast_terms()
             if cb is not None:
-                c = [ci + bi for ci, bi in zip(c, cb)]
                 rth = th
             if hook.use_forecast:                # v(i) into the same banded solve
                 seq = hook.forcing_sequence(band.order)
-        fh = self.fin_gain                                       # F^ B (fin.py)
+        fin = self.fin
+        fh = 1.0 if fin is None else fin.F                       # F^ B (fin.py, ``fin_gain``)
         gu = up * fh
-        r = [bi * gu + ci for bi, ci in zip(self._Bl, c)]        # B u(k-1) + c every step
+        if cb is None:                                           # B u(k-1) + c every step
+            r = [bi * gu + ci for bi, ci in zip(self._Bl, c)]
+        else:                                                    # c + D_p b^
+            r = [bi * gu + (ci + di) for bi, ci, di in zip(self._Bl, c, cb)]
         Xb = band.solve(xl, r, fh, seq)
         # rows [Theta_0, y_free, Theta_1..]' Q [Theta_0, y_free, Theta_1.. | output masks]
         XTq = self._XTq
@@ -307,7 +315,7 @@ class MpcNmol(ControllerBase):
             cfg.hildreth_max_iter, cfg.hildreth_tol, cfg.hildreth_polish)
         if not conv:
             return None
-        return [u0, u1], lam, it, viol, "optimal", sum(1 for li in lam if li > 0.0)
+        return [u0, u1], lam, it, viol, "optimal", len([li for li in lam if li > 0.0])
 
     def _solve_box_n(self, E, F, M, gamma, lam0):
         """The same for Nu != 2: ``hildreth`` (or DAQP) on numpy arrays."""
