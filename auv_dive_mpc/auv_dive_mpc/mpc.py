@@ -82,17 +82,11 @@ class MpcNmol(ControllerBase):
             # eq. (58)'s products land in fixed buffers (no temporaries)
             self._XTq = np.empty_like(band.XT)
             self._Z = np.empty((Nu + 1, band.Xb.shape[1]))
-            # The output rows of eq. (55) at the minimiser, per bounded output o: the rows of Xb.T
-            # (Theta_0, free, Theta_1.., masks) at y_o's states, times W_o = [[du, -y_max at o's
-            # mask], [-du, y_min at o's mask]] (du in Xb.T's row order, 1 for the free response):
-            # y_o - y_max and y_min - y_o in one product, all <= 0 in one reduction.
-            self._fast_bounds = []
+            # (XT's columns of the output, y_min, y_max) per bounded output (eq. 55)
+            self._fast_bounds = [(band.XT[:, nx + band.rows[o]::nx], ymin, ymax)
+                                 for (o, ymin, ymax) in self.output_bounds]
+            self._w = np.ones(Nu + 1)
             self._blk = band._blk        # Abar[:2, :2] in every block of T (BandPrediction.set_block)
-            for (o, ymin, ymax) in self.output_bounds:
-                Wo = np.zeros((2, band.Xb.shape[1]))
-                Wo[0, 1], Wo[1, 1] = 1.0, -1.0
-                Wo[0, Nu + 1 + o], Wo[1, Nu + 1 + o] = -ymax, ymin
-                self._fast_bounds.append((Wo, band.Xb.T[:, nx + band.rows[o]::nx]))
         self._A2 = self._A[:2, :2].ravel().tolist()
         self._Gl = self._G.tolist()
         self._theta_rows = [0] + list(range(2, Nu + 1))          # Theta_j's row in BandPrediction.XT
@@ -277,13 +271,16 @@ class MpcNmol(ControllerBase):
         if not (viol <= FEAS_TOL and math.isfinite(sum(du))):
             return None
         # predicted outputs at the minimiser: the output rows of eq. (55) must hold
-        for Wo, XTo in self._fast_bounds:                       # (see __init__)
-            Wo[0, 0] = du[0]
-            Wo[1, 0] = -du[0]
-            for j in range(1, Nu):
-                Wo[0, 1 + j] = du[j]
-                Wo[1, 1 + j] = -du[j]
-            if not _max(np.dot(Wo, XTo), axis=None) <= 0.0:  # y_o(k+1..k+Np) inside [y_min, y_max]
+        w = self._w                                              # rows of XT: Theta_0, free, Theta_1..
+        w[0] = du[0]
+        for j in range(1, Nu):
+            w[1 + j] = du[j]
+        for XTo, lo, hi in self._fast_bounds:
+            # y_o(k+1..k+Np) at the minimiser; the extremes in Python (cheaper here than two
+            # numpy reductions; no NaN to miss: a non-finite entry of XT makes Z, hence E or F,
+            # non-finite, as 0 * inf and 0 * nan are nan, and that step returned above)
+            t = np.dot(w, XTo).tolist()
+            if not (max(t) <= hi and min(t) >= lo):
                 return None
         # lam_full = 0 but these rows (formed when read, see ControllerBase.lam_full)
         self._lam_rows = (key, idx, [0.0] * len(idx) if lam is None else lam)
