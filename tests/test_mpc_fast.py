@@ -213,3 +213,116 @@ def test_full_path_builds_with_and_without_a_load_estimate(opts):
         qp2 = c.build_qp(x, ref)[0]
         assert np.all(np.isfinite(qp2.F))
     assert np.all(np.isfinite(qp.F))
+
+
+# ---- the per-step shortcuts of the fast path (issue 16, second round) -----------------------
+
+def _default_ctrl(**over):
+    from auv_dive_mpc import make_controller
+
+    return make_controller("mpc-nmol", get_model("remus"), tuning="default", **over)
+
+
+def test_reference_check_cache_still_rejects_bad_references():
+    # check_reference skips the checks for the numbers it passed last: an array changed in
+    # place, a new bad array and a non-finite entry are still rejected
+    from auv_dive_msgs_py.errors import BadInput
+
+    c = _default_ctrl(theta_min_rad=-0.5, theta_max_rad=0.5, z_min=0.0, z_max=50.0)
+    x = np.array([0.5, 0.0, 2.0, 0.05])
+    ref = np.array([5.0, 0.0])
+    c.step(x, ref)
+    c.step(x, ref)
+    for bad in ([5.0, 0.6], [5.0, -0.6], [60.0, 0.0], [-1.0, 0.0], [np.nan, 0.0], [5.0, np.inf]):
+        ref[:] = bad                                   # the same array object, new numbers
+        with pytest.raises(BadInput):
+            c.step(x, ref)
+        with pytest.raises(BadInput):
+            c.check_reference(np.array(bad))
+        with pytest.raises(BadInput):
+            c.check_reference(list(bad))
+    ref[:] = [5.0, 0.0]
+    assert np.array_equal(c.check_reference(ref), [5.0, 0.0])
+    # a big-endian float64 array takes the general conversion, the same numbers
+    assert np.array_equal(c.check_reference(np.array([5.0, 0.1], dtype=">f8")), [5.0, 0.1])
+
+
+def test_step_result_fast_construction_equals_the_dataclass():
+    import dataclasses
+
+    from auv_dive_mpc.base import StepResult, result
+
+    du = np.array([0.1, -0.2])
+    a = result(0.3, 2, True, 1, 1e-9, None, 12.5, "optimal", du)
+    b = StepResult(delta=0.3, iterations=2, converged=True, active_constraints=1, max_violation=1e-9,
+                   fallback=None, solve_time_us=12.5, status="optimal", du=du)
+    assert a == b and type(a) is StepResult
+    assert [getattr(a, f.name) is getattr(b, f.name) or getattr(a, f.name) == getattr(b, f.name)
+            for f in dataclasses.fields(StepResult)] == [True] * 9
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.delta = 0.0
+    assert result(0.0, 0, False, 0, 0.0, "hold", 0.0, "hold").du is None
+
+
+def test_fin_update_with_a_list_equals_with_an_array():
+    # ControllerBase.step hands fin.update the list of x^ it checked; the F^ sequence must be
+    # the one of the array (bit for bit), here with an excited elevator and a fin error
+    from auv_dive_msgs_py.fin import FinEffectivenessEstimator
+
+    m = get_model("remus")
+    fa, fl = FinEffectivenessEstimator(m), FinEffectivenessEstimator(m)
+    rng = np.random.default_rng(5)
+    x = np.array([0.0, 0.0, 4.0, 0.0])
+    u = 0.0
+    Fs = []
+    for k in range(3000):
+        u = 0.15 * np.sin(0.01 * k) + 0.02 * np.sin(0.37 * k)
+        x = m.step(x, 0.5 * u) + rng.normal(0, [0.0, 0.0, 1e-3, 1e-4])   # the plant's fin at x 0.5
+        Fa, Fl = fa.update(x, u), fl.update(x.tolist(), u)
+        assert Fa == Fl
+        Fs.append(Fa)
+    assert fa.samples == fl.samples > 0 and (fa.R, fa.S, fa.Es, fa.Ep) == (fl.R, fl.S, fl.Es, fl.Ep)
+    assert min(Fs) < 0.9            # the estimate moved: the gated branch ran
+
+
+@pytest.mark.parametrize("frac", [0.6, 0.9, 1.3])
+def test_fast_output_bound_decisions_equal_an_exact_check(frac):
+    # The fast path accepts the box-QP minimiser iff it satisfies every output row of eq. (55).
+    # Independent check on many states: the outputs at that minimiser from prediction_matrices
+    # (build_qp's prediction, not the banded solve), against the pitch bounds.
+    xs = []
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        xs.append(np.array([rng.normal(0.3, 0.3), rng.normal(0, 0.1), rng.uniform(0, 30), rng.normal(0, 0.4)]))
+    b = frac * 0.6
+    c = _default_ctrl(theta_min_rad=-b, theta_max_rad=b)
+    got = {}
+    orig = c._solve_box2
+
+    def spy(E, F, M, gamma, lam0):
+        got["sol"] = orig(E, F, M, gamma, lam0)
+        return got["sol"]
+
+    c._solve_box2 = spy
+    n_acc = n_rej = 0
+    for x in xs:
+        if abs(x[3]) > 0.9 * b:
+            continue
+        u = float(rng.uniform(-0.3, 0.3))
+        c.reset(u)
+        ref = np.array([float(rng.uniform(0, 40)), 0.0])
+        _qp, _cons, pred, free = c.build_qp(x, ref)      # before _fast moves u(k-1)
+        got.clear()
+        out = c._fast(x, ref)
+        sol = got.get("sol")
+        if sol is None:
+            continue
+        du = np.array(sol[0])
+        theta = (pred.Theta @ du + free)[1::2]
+        margin = np.min(np.concatenate([b - theta, theta + b]))
+        if abs(margin) < 1e-9:          # a tie at round-off: either decision is right
+            continue
+        assert (out is not None) == (margin > 0), (x, u, margin)
+        n_acc += out is not None
+        n_rej += out is None
+    assert n_acc > 20 and n_rej > 20
