@@ -82,10 +82,13 @@ class MpcNmol(ControllerBase):
             # eq. (58)'s products land in fixed buffers (no temporaries)
             self._XTq = np.empty_like(band.XT)
             self._Z = np.empty((Nu + 1, band.Xb.shape[1]))
-            # (XT's columns of the output, y_min, y_max) per bounded output (eq. 55)
-            self._fast_bounds = [(band.XT[:, nx + band.rows[o]::nx], ymin, ymax)
-                                 for (o, ymin, ymax) in self.output_bounds]
+            # The output rows of eq. (55) at the minimiser: every state of x(0..Np) in one product
+            # w XT into a fixed buffer (XT's rows are contiguous: no copy for BLAS, no temporary),
+            # then per bounded output (the output's entries of that buffer, y_min, y_max)
             self._w = np.ones(Nu + 1)
+            self._x_all = np.empty(band.n)
+            self._fast_bounds = [(self._x_all[nx + band.rows[o]::nx], ymin, ymax)
+                                 for (o, ymin, ymax) in self.output_bounds]
             self._blk = band._blk        # Abar[:2, :2] in every block of T (BandPrediction.set_block)
         self._A2 = self._A[:2, :2].ravel().tolist()
         self._Gl = self._G.tolist()
@@ -275,11 +278,12 @@ class MpcNmol(ControllerBase):
         w[0] = du[0]
         for j in range(1, Nu):
             w[1 + j] = du[j]
-        for XTo, lo, hi in self._fast_bounds:
-            # y_o(k+1..k+Np) at the minimiser; the extremes in Python (cheaper here than two
-            # numpy reductions; no NaN to miss: a non-finite entry of XT makes Z, hence E or F,
-            # non-finite, as 0 * inf and 0 * nan are nan, and that step returned above)
-            t = np.dot(w, XTo).tolist()
+        np.dot(w, band.XT, out=self._x_all)                     # x(0..Np) at the minimiser
+        for y_o, lo, hi in self._fast_bounds:
+            # y_o(k+1..k+Np); the extremes in Python (cheaper here than two numpy reductions; no
+            # NaN to miss: a non-finite entry of XT makes Z, hence E or F, non-finite, as 0 * inf
+            # and 0 * nan are nan, and that step returned above)
+            t = y_o.tolist()
             if not (max(t) <= hi and min(t) >= lo):
                 return None
         # lam_full = 0 but these rows (formed when read, see ControllerBase.lam_full)
