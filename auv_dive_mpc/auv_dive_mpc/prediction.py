@@ -209,6 +209,7 @@ class BandPrediction:
         # (state k, its x(0) entry's row, its forcing column): solve writes them one by one
         # (numpy item sets and strided fills cost less than reordering lists and broadcasting)
         self._rhs = [(k, pos[k], self.forcing[:, pos[k]]) for k in range(nx)]
+        self._X1 = self.X[:, 1]
         # column 1 + j (j >= 1) = column 0 delayed by j b steps (top rows stay 0)
         self._shifts = [(self.Xb[nx * j * block:, 1 + j], self.Xb[:n - nx * j * block, 0])
                         for j in range(1, Nu)]
@@ -243,7 +244,7 @@ class BandPrediction:
             self.theta0[:] = self.R0
         else:
             np.multiply(self.R0, gain, out=self.theta0)
-        X1 = self.X[:, 1]
+        X1 = self._X1
         for k, row, col in self._rhs:
             X1[row] = x0[k]
             col.fill(forcing[k])
