@@ -340,8 +340,8 @@ class MpcNmol(ControllerBase):
             out = self._fast(x, ref)
             if out is not None:
                 delta, it, active, viol, status, du = out
-                return result(delta, it, True, active, viol, None,
-                              (time.perf_counter_ns() - t0) / 1e3, status, np.array(du))
+                return result(delta, it, True, active, viol, None,          # du: a new list,
+                              (time.perf_counter_ns() - t0) / 1e3, status, np.asarray(du))  # a new array
         qp, cons, _pred, _free = self.build_qp(x, ref)
         self.last_qp = qp
         if not (np.all(np.isfinite(qp.E)) and np.all(np.isfinite(qp.F))
