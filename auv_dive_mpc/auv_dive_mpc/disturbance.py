@@ -179,7 +179,12 @@ class DisturbanceHook:
         d = self.d.tolist()
         i = self._ib
         b0, b1 = d[i], d[i + 1]
-        cb = [r0 * b0 + r1 * b1 for r0, r1 in self._Dp]
+        Dp = self._Dp
+        if len(Dp) == 4:               # the AUV's 4 states written out (a comprehension is a call in 3.11)
+            (p00, p01), (p10, p11), (p20, p21), (p30, p31) = Dp
+            cb = [p00 * b0 + p01 * b1, p10 * b0 + p11 * b1, p20 * b0 + p21 * b1, p30 * b0 + p31 * b1]
+        else:
+            cb = [r0 * b0 + r1 * b1 for r0, r1 in Dp]
         t = self.target
         eps = t.n0 * (t.d00 * b0 + t.d01 * b1) + t.n1 * (t.d10 * b0 + t.d11 * b1)
         return cb, t.theta_of(eps)

@@ -26,11 +26,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import compress
 
 import numpy as np
 
 #: Constraint rows with |row| below this are treated as empty (E11).
 ZERO_ROW = 1e-14
+
+# x > 0.0 as a C-level callable (map/compress over it run no Python frame; a comprehension
+# costs a function call per use in Python 3.11)
+_positive = (0.0).__lt__
 
 
 @dataclass(frozen=True)
@@ -294,7 +299,7 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
         if not isf(nsq):
             break
         if polish:
-            support = tuple([i for i, li in enumerate(lam) if li > 0.0])
+            support = tuple(compress(range(m), map(_positive, lam)))   # rows with lambda > 0
             if support and support == last and support not in tried:
                 tried.add(support)
                 pl = _polish2(eta, P, M, gamma, support, polish_feas_tol)

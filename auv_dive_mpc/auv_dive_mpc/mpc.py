@@ -26,7 +26,7 @@ import numpy as np
 from .base import FEAS_TOL, ControllerBase, StepResult, result
 from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
 
-from .hildreth import QPResult, hildreth, hildreth2, solve_exact
+from .hildreth import QPResult, _positive, hildreth, hildreth2, solve_exact
 from .linearise import linearise_fast
 from .prediction import BandPrediction, prediction_matrices
 from .tuning import MpcConfig
@@ -237,10 +237,13 @@ class MpcNmol(ControllerBase):
         fin = self.fin
         fh = 1.0 if fin is None else fin.F                       # F^ B (fin.py, ``fin_gain``)
         gu = up * fh
+        B0, B1, B2, B3 = self._Bl                                # (4 states: _band needs them)
+        c0, c1, c2, c3 = c
         if cb is None:                                           # B u(k-1) + c every step
-            r = [bi * gu + ci for bi, ci in zip(self._Bl, c)]
+            r = [B0 * gu + c0, B1 * gu + c1, B2 * gu + c2, B3 * gu + c3]
         else:                                                    # c + D_p b^
-            r = [bi * gu + (ci + di) for bi, ci, di in zip(self._Bl, c, cb)]
+            d0, d1, d2, d3 = cb
+            r = [B0 * gu + (c0 + d0), B1 * gu + (c1 + d1), B2 * gu + (c2 + d2), B3 * gu + (c3 + d3)]
         Xb = band.solve(xl, r, fh, seq)
         # rows [Theta_0, y_free, Theta_1..]' Q [Theta_0, y_free, Theta_1.. | output masks]
         XTq = self._XTq
@@ -316,7 +319,7 @@ class MpcNmol(ControllerBase):
             cfg.hildreth_max_iter, cfg.hildreth_tol, cfg.hildreth_polish)
         if not conv:
             return None
-        return [u0, u1], lam, it, viol, "optimal", len([li for li in lam if li > 0.0])
+        return [u0, u1], lam, it, viol, "optimal", sum(map(_positive, lam))
 
     def _solve_box_n(self, E, F, M, gamma, lam0):
         """The same for Nu != 2: ``hildreth`` (or DAQP) on numpy arrays."""
