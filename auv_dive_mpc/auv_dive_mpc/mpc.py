@@ -26,15 +26,16 @@ import numpy as np
 from .base import FEAS_TOL, ControllerBase, StepResult, result
 from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
 
-from .hildreth import QPResult, _positive, hildreth, hildreth2, solve_exact
+from .hildreth import QPResult, hildreth, hildreth2, solve_exact
 from .linearise import linearise_fast
 from .prediction import BandPrediction, prediction_matrices
 from .tuning import MpcConfig
 
 #: Slack of Hildreth's unconstrained check, step (d) (hildreth's default feas_tol).
 _UNC_TOL = 1e-12
-# the ufunc reduction: ndarray.max() adds a Python wrapper (~1.5 us here)
-_max = np.maximum.reduce
+# x > 0.0 as a C-level callable: sum(map(_positive, xs)) runs no Python frame per step (a
+# generator or comprehension is a function call each in Python 3.11)
+_positive = (0.0).__lt__
 
 
 
@@ -343,8 +344,9 @@ class MpcNmol(ControllerBase):
             out = self._fast(x, ref)
             if out is not None:
                 delta, it, active, viol, status, du = out
-                return result(delta, it, True, active, viol, None,          # du: a new list,
-                              (time.perf_counter_ns() - t0) / 1e3, status, np.asarray(du))  # a new array
+                # du is a new list: asarray makes the new array (cheaper than np.array here)
+                return result(delta, it, True, active, viol, None,
+                              (time.perf_counter_ns() - t0) / 1e3, status, np.asarray(du))
         qp, cons, _pred, _free = self.build_qp(x, ref)
         self.last_qp = qp
         if not (np.all(np.isfinite(qp.E)) and np.all(np.isfinite(qp.F))
