@@ -26,11 +26,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import compress
 
 import numpy as np
 
 #: Constraint rows with |row| below this are treated as empty (E11).
 ZERO_ROW = 1e-14
+
+# x > 0.0 as a C-level callable (map/compress over it run no Python frame; a comprehension
+# costs a function call per use in Python 3.11)
+_positive = (0.0).__lt__
 
 
 @dataclass(frozen=True)
@@ -247,13 +252,13 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
     costs O(1) instead of O(m): the same Gauss-Seidel iterates, without H."""
     i00, i01, i10, i11 = Einv
     e0, e1 = eta
+    isf = math.isfinite
     m = len(M)
     P = []                                                          # columns of E^-1 M'
     rows = []
     lam = []
     u0, u1 = e0, e1
-    for i in range(m):
-        a, b = M[i]
+    for i, (a, b) in enumerate(M):
         p0 = i00 * a + i01 * b
         p1 = i10 * a + i11 * b
         P.append((p0, p1))
@@ -261,7 +266,7 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
         if hii > ZERO_ROW:                                          # empty rows never divide (E11)
             rows.append((i, a, b, gamma[i], p0, p1, hii))
         li = lam0[i]
-        if li > 0.0 and math.isfinite(li):
+        if li > 0.0 and isf(li):
             lam.append(li)
             u0 -= p0 * li
             u1 -= p1 * li
@@ -291,10 +296,10 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
         if dsq <= tol2 * nsq or (nsq == 0.0 and dsq == 0.0):
             converged = True
             break
-        if not math.isfinite(nsq):
+        if not isf(nsq):
             break
         if polish:
-            support = tuple([i for i in range(m) if lam[i] > 0.0])
+            support = tuple(compress(range(m), map(_positive, lam)))   # rows with lambda > 0
             if support and support == last and support not in tried:
                 tried.add(support)
                 pl = _polish2(eta, P, M, gamma, support, polish_feas_tol)
@@ -303,7 +308,7 @@ def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_ite
                     converged = polished = True
                     break
             last = support
-    if not all(map(math.isfinite, lam)):
+    if not all(map(isf, lam)):
         lam = [0.0] * m
         converged = False
         polished = True

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import FEAS_TOL, ControllerBase, StepResult
+from .base import FEAS_TOL, ControllerBase, StepResult, result
 from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
 
 from .hildreth import QPResult, hildreth, hildreth2, solve_exact
@@ -33,9 +33,9 @@ from .tuning import MpcConfig
 
 #: Slack of Hildreth's unconstrained check, step (d) (hildreth's default feas_tol).
 _UNC_TOL = 1e-12
-# the ufunc reductions: ndarray.max()/min() add a Python wrapper (~1.5 us each here)
-_max = np.maximum.reduce
-_min = np.minimum.reduce
+# x > 0.0 as a C-level callable: sum(map(_positive, xs)) runs no Python frame per step (a
+# generator or comprehension is a function call each in Python 3.11)
+_positive = (0.0).__lt__
 
 
 
@@ -80,10 +80,17 @@ class MpcNmol(ControllerBase):
             self._qfull = np.zeros(band.n)
             for o, row in enumerate(band.rows):
                 self._qfull[nx + row::nx] = self.qvec[o::p]
-            # (XT's columns of the output, y_min, y_max) per bounded output (eq. 55)
-            self._fast_bounds = [(band.XT[:, nx + band.rows[o]::nx], ymin, ymax)
-                                 for (o, ymin, ymax) in self.output_bounds]
+            # eq. (58)'s products land in fixed buffers (no temporaries)
+            self._XTq = np.empty_like(band.XT)
+            self._Z = np.empty((Nu + 1, band.Xb.shape[1]))
+            # The output rows of eq. (55) at the minimiser: every state of x(0..Np) in one product
+            # w XT into a fixed buffer (XT's rows are contiguous: no copy for BLAS, no temporary),
+            # then per bounded output (the output's entries of that buffer, y_min, y_max)
             self._w = np.ones(Nu + 1)
+            self._x_all = np.empty(band.n)
+            self._fast_bounds = [(self._x_all[nx + band.rows[o]::nx], ymin, ymax)
+                                 for (o, ymin, ymax) in self.output_bounds]
+            self._blk = band._blk        # Abar[:2, :2] in every block of T (BandPrediction.set_block)
         self._A2 = self._A[:2, :2].ravel().tolist()
         self._Gl = self._G.tolist()
         self._theta_rows = [0] + list(range(2, Nu + 1))          # Theta_j's row in BandPrediction.XT
@@ -92,6 +99,9 @@ class MpcNmol(ControllerBase):
         self._box_l1 = self.cons.box_l1.tolist()
         self._rate_gamma = [self.du_max] * (2 * Nu)
         self._box_rows = {}          # kept input rows (tuple) -> (rows as pairs, M, index)
+        # u(k-1) at least this far inside both input bounds: no input row is kept (``_box``)
+        self._box_l1_max = max(self._box_l1)
+        self._box_none = None
         if config.fin_estimate:      # F^ scales B in the prediction (auv_dive_msgs_py.fin)
             from auv_dive_msgs_py.fin import FinEffectivenessEstimator
 
@@ -157,15 +167,26 @@ class MpcNmol(ControllerBase):
         box (eq. 54, the same test as ``ConstraintBuilder.build``) and the rate rows."""
         Nu = self.config.Nu
         lo, hi = u_prev - self.u_min, self.u_max - u_prev
+        if lo >= self._box_l1_max and hi >= self._box_l1_max:   # the usual case: rate rows only
+            rows = self._box_none
+            if rows is None:
+                rows = self._box_none = self._box_rows_of(())
+            return rows, rows[0], rows[1], rows[2], self._rate_gamma
         l1 = self._box_l1
         keep = tuple(i for i in range(2 * Nu) if l1[i] > (lo if i < Nu else hi))
+        rows = self._box_rows_of(keep)
+        gamma = [lo if i < Nu else hi for i in keep] + self._rate_gamma
+        return rows, rows[0], rows[1], rows[2], gamma
+
+    def _box_rows_of(self, keep: tuple):
+        """(rows of M as pairs, M, index) of the kept input rows ``keep`` and the rate rows (cached)."""
         rows = self._box_rows.get(keep)
         if rows is None:
+            Nu = self.config.Nu
             idx = np.concatenate([np.array(keep, dtype=np.intp), np.arange(2 * Nu, 4 * Nu)])
             M = np.ascontiguousarray(self.cons.M_box[idx])
             rows = self._box_rows[keep] = (M.tolist(), M, idx)
-        gamma = [lo if i < Nu else hi for i in keep] + self._rate_gamma
-        return rows, rows[0], rows[1], rows[2], gamma
+        return rows
 
     def _fast(self, xhat: np.ndarray, ref: np.ndarray) -> StepResult | None:
         """The step's QP solved with the input and rate rows only, accepted when its
@@ -191,7 +212,11 @@ class MpcNmol(ControllerBase):
         G = self._Gl
         j00, j01, j10, j11 = g_jacobian_rows(G, x1, x2)          # eq. (43)-(44)
         a00, a01, a10, a11 = self._A2
-        band.set_block(a00 + j00, a01 + j01, a10 + j10, a11 + j11)
+        b00, b01, b10, b11 = self._blk                           # band.set_block, inline
+        b00.fill(-(a00 + j00))
+        b01.fill(-(a01 + j01))
+        b10.fill(-(a10 + j10))
+        b11.fill(-(a11 + j11))
         if self._affine:                                         # E4: c = g(x^) - dg/dx x^
             g0, g1 = g_rows(G, x1, x2)
             c = [g0 - (j00 * x1 + j01 * x2), g1 - (j10 * x1 + j11 * x2), 0.0, 0.0]
@@ -202,21 +227,29 @@ class MpcNmol(ControllerBase):
             if w is not None:
                 c = [ci + wi for ci, wi in zip(c, w.tolist())]
         rz, rth = ref.tolist()
-        seq = None
+        seq = cb = None
         hook = self.disturbance
-        if hook is not None and hook.active:      # the load estimate (disturbance.py)
+        if hook is not None and hook.d is not None:   # the load estimate (disturbance.py)
             cb, th = hook.fast_terms()
             if cb is not None:
-                c = [ci + bi for ci, bi in zip(c, cb)]
                 rth = th
             if hook.use_forecast:                # v(i) into the same banded solve
                 seq = hook.forcing_sequence(band.order)
-        fh = self.fin_gain                                       # F^ B (fin.py)
+        fin = self.fin
+        fh = 1.0 if fin is None else fin.F                       # F^ B (fin.py, ``fin_gain``)
         gu = up * fh
-        r = [bi * gu + ci for bi, ci in zip(self._Bl, c)]        # B u(k-1) + c every step
+        B0, B1, B2, B3 = self._Bl                                # (4 states: _band needs them)
+        c0, c1, c2, c3 = c
+        if cb is None:                                           # B u(k-1) + c every step
+            r = [B0 * gu + c0, B1 * gu + c1, B2 * gu + c2, B3 * gu + c3]
+        else:                                                    # c + D_p b^
+            d0, d1, d2, d3 = cb
+            r = [B0 * gu + (c0 + d0), B1 * gu + (c1 + d1), B2 * gu + (c2 + d2), B3 * gu + (c3 + d3)]
         Xb = band.solve(xl, r, fh, seq)
         # rows [Theta_0, y_free, Theta_1..]' Q [Theta_0, y_free, Theta_1.. | output masks]
-        Z = ((band.XT * self._qfull) @ Xb).tolist()
+        XTq = self._XTq
+        np.multiply(band.XT, self._qfull, out=XTq)
+        Z = np.dot(XTq, Xb, out=self._Z).tolist()
         rr = cfg.r
         if Nu == 2 and self._p == 2:                             # eq. (58) written out
             Z0, Z1, Z2 = Z
@@ -249,9 +282,13 @@ class MpcNmol(ControllerBase):
         w[0] = du[0]
         for j in range(1, Nu):
             w[1 + j] = du[j]
-        for XTo, lo, hi in self._fast_bounds:
-            t = w @ XTo                                          # y_o(k+1..k+Np) at the minimiser
-            if not (_max(t) <= hi and _min(t) >= lo):
+        np.dot(w, band.XT, out=self._x_all)                     # x(0..Np) at the minimiser
+        for y_o, lo, hi in self._fast_bounds:
+            # y_o(k+1..k+Np); the extremes in Python (cheaper here than two numpy reductions; no
+            # NaN to miss: a non-finite entry of XT makes Z, hence E or F, non-finite, as 0 * inf
+            # and 0 * nan are nan, and that step returned above)
+            t = y_o.tolist()
+            if not (max(t) <= hi and min(t) >= lo):
                 return None
         # lam_full = 0 but these rows (formed when read, see ControllerBase.lam_full)
         self._lam_rows = (key, idx, [0.0] * len(idx) if lam is None else lam)
@@ -283,7 +320,7 @@ class MpcNmol(ControllerBase):
             cfg.hildreth_max_iter, cfg.hildreth_tol, cfg.hildreth_polish)
         if not conv:
             return None
-        return [u0, u1], lam, it, viol, "optimal", sum(1 for li in lam if li > 0.0)
+        return [u0, u1], lam, it, viol, "optimal", sum(map(_positive, lam))
 
     def _solve_box_n(self, E, F, M, gamma, lam0):
         """The same for Nu != 2: ``hildreth`` (or DAQP) on numpy arrays."""
@@ -307,8 +344,9 @@ class MpcNmol(ControllerBase):
             out = self._fast(x, ref)
             if out is not None:
                 delta, it, active, viol, status, du = out
-                return StepResult(delta, it, True, active, viol, None,
-                                  (time.perf_counter_ns() - t0) / 1e3, status, np.array(du))
+                # du is a new list: asarray makes the new array (cheaper than np.array here)
+                return result(delta, it, True, active, viol, None,
+                              (time.perf_counter_ns() - t0) / 1e3, status, np.asarray(du))
         qp, cons, _pred, _free = self.build_qp(x, ref)
         self.last_qp = qp
         if not (np.all(np.isfinite(qp.E)) and np.all(np.isfinite(qp.F))
