@@ -122,3 +122,16 @@ def test_sigint_sigterm_leave_complete_bag(cut_bags, name, tmp_path):
         assert r.message_count == s["message_count"]
     p = run_cli("report", str(bag), "--out", str(tmp_path / "r"), "--no-figures", timeout=120)
     assert p.returncode == 0, p.stderr
+
+
+def test_missed_start_names_a_late_recorder_and_a_recording_without_samples():
+    """A recorder that joined as the run ended (a status, no sample) missed the run: exit 1,
+    one line; an empty bag (nothing happened) and a bag from t = 0 are whole."""
+    from auv_dive_sim.nodes.recorder import missed_start
+
+    assert missed_start(None, 0) is None
+    assert missed_start(0, 12) is None
+    late = missed_start(2_500_000_000, 40)
+    assert late.startswith("recorder: missed the start of the run") and "t = 2.500 s" in late
+    nosample = missed_start(None, 1)
+    assert "missed the start of the run" in nosample and "no sample" in nosample and "\n" not in nosample

@@ -217,10 +217,9 @@ class RecorderNode(Node):
         if self.incomplete:
             print(self.incomplete, file=sys.stderr, flush=True)
             return 1
-        if self.first_sample_ns is not None and self.first_sample_ns > 0:
-            print(f'recorder: missed the start of the run: the first sample in the bag is t = '
-                  f'{self.first_sample_ns / 1e9:.3f} s, not 0 (start the recorder before the sim, or give the '
-                  'sim -p wait_for:=observer,mpc,recorder)', file=sys.stderr, flush=True)
+        missed = missed_start(self.first_sample_ns, n)
+        if missed:
+            print(missed, file=sys.stderr, flush=True)
             return 1
         return 0
 
@@ -250,6 +249,24 @@ def check_free_space(bag: str, min_free_mb: float) -> None:
         raise nc.BadInput(f'bag {bag!r}: cannot check free space: {e.strerror or e}') from None
     if free < min_free_mb:
         raise nc.BadInput(f'bag {bag!r}: only {free:.1f} MB free, need {min_free_mb:g} MB (min_free_mb)')
+
+
+def missed_start(first_sample_ns, n_messages: int) -> str | None:
+    """The line for a recording that missed the start of its run, or None.
+
+    The first ground-truth sample is not t = 0; or messages of a run were recorded but
+    no sample at all (the recorder joined as the run ended: a bag with a status or two
+    is not a recording of the run).  Nothing recorded at all is a whole, empty bag."""
+    how = ('(start the recorder before the sim, or give the sim -p wait_for:=observer,mpc,recorder)')
+    if first_sample_ns is None:
+        if n_messages > 0:
+            return (f'recorder: missed the start of the run: {n_messages} messages but no sample '
+                    f'(/auv/ground_truth) in the bag {how}')
+        return None
+    if first_sample_ns > 0:
+        return (f'recorder: missed the start of the run: the first sample in the bag is t = '
+                f'{first_sample_ns / 1e9:.3f} s, not 0 {how}')
+    return None
 
 
 def main(args=None) -> int:
