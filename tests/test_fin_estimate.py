@@ -239,3 +239,104 @@ def test_pitch_gate():
     # |theta| > theta_max: no sample enters (eq. 5 is linearised about level flight)
     est = _design_loop("paper", 0.5, theta_max_deg=0.0)
     assert est.samples == 0 and est.F == 1.0
+
+
+# --- one F^ per loop: the observer's, sent with its load states ------------------------------
+def test_controller_takes_the_observers_fin_gain_instead_of_its_own():
+    from auv_dive_mpc import TUNINGS, make_controller
+    from auv_dive_mpc.mpc import MpcNmol
+
+    m = get_model("remus", 0.01)
+    c = make_controller("mpc-nmol", m, tuning="default")
+    assert c.fin is not None and c.fin_gain == 1.0
+    calls = []
+    upd = c.fin.update
+    c.fin.update = lambda *a: calls.append(a) or upd(*a)
+    x, ref = np.array([0.0, 0.0, 5.0, 0.0]), np.array([5.0, 0.0])
+    c.step(x, ref)
+    assert len(calls) == 1                       # its own estimate, without the observer's
+    c.set_fin_gain(0.6)
+    for _ in range(3):
+        c.step(x, ref)
+    assert len(calls) == 1 and c.fin_gain == 0.6  # the observer's: no second copy runs
+    for bad in (math.nan, math.inf, 0.0, -1.0):
+        c.set_fin_gain(bad)
+        assert c.fin_gain == 0.6                 # not an F^: the last one is kept
+    c.set_fin_gain(None)
+    assert c.fin_gain == c.fin.F
+    c.step(x, ref)
+    assert len(calls) == 2                       # back to its own
+    off = make_controller("mpc-nmol", m, tuning="default", fin_estimate=False)
+    off.set_fin_gain(0.6)
+    assert off.fin_gain == 1.0                   # without the fin estimate F^ is 1
+    # the prediction uses the given F^ (fast and reference path): as a controller whose own
+    # estimate sits at 0.6, and not as one at 1
+    xs = [np.array([0.05 * math.sin(0.3 * k), 0.01 * math.cos(0.2 * k), 4.0 + 0.02 * k, 0.05 * math.sin(0.1 * k)])
+          for k in range(40)]
+    for reference in (False, True):
+        given, own, one = (MpcNmol(m, TUNINGS["default"], reference=reference) for _ in range(3))
+        given.set_fin_gain(0.6)
+        own.fin.F = 0.6
+        own.fin.update = lambda *a: 0.6
+        one.fin.update = lambda *a: 1.0
+        du = []
+        for x in xs:
+            a, b, e = (cc.step(x, ref).delta for cc in (given, own, one))
+            assert a == b
+            du.append(abs(a - e))
+        assert max(du) > 1e-4
+
+
+def test_sessions_carry_the_observers_fin_gain_to_the_controller():
+    from auv_dive_msgs_py.contract import FIN_GAIN, disturbance_joints
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_mpc.disturbance import build_controller
+    from auv_dive_mpc.session import Command, MpcSession
+    from auv_dive_observer.estimators import build_estimator
+    from auv_dive_observer.session import Estimate, ObserverSession
+
+    sc = Scenario(case=1, fin_estimate="on")
+    obs = build_estimator(sc)
+    osess = ObserverSession(obs, get_model("remus", 0.01), sc.Ts_ns)
+    assert osess.publishes_fin
+    obs.fin.F = 0.7                              # as if estimated: the value must travel as it is
+    est = [o for o in osess.on_measurement(0, np.array([5.0, 0.0]), 0.0) if isinstance(o, Estimate)][0]
+    assert est.fin == 0.7 and est.d is not None
+    names, values = disturbance_joints(obs.load_model.names, est.d, est.fin)
+    assert names[-1] == FIN_GAIN and values[-1] == 0.7 and list(values[:-1]) == est.d.tolist()
+    ctrl, _ = build_controller(sc)
+    msess = MpcSession(ctrl, [5.0, 0.0], sc.Ts_ns, load_names=obs.load_model.names)
+    assert msess.on_estimate(0, est.xhat, False) == []                  # waits for d^
+    out = msess.on_disturbance(0, est.d, est.fin)
+    assert any(isinstance(o, Command) for o in out) and ctrl.fin_gain == 0.7
+
+
+@pytest.mark.parametrize("obs", ["nroo", "kf-wave", "truth"])
+def test_a_loop_runs_one_fin_estimate(obs, monkeypatch):
+    """In-process, fin lift x 0.5: one estimator instance updates per step (the observer's when it
+    sends load states, the controller's with --observer truth), F^ leaves 1, and the controller
+    predicts with exactly that F^."""
+    import auv_dive_msgs_py.fin as fin
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_mpc.base import ControllerBase
+    from auv_dive_sim.runner import simulate
+
+    seen, given = {}, []
+    update = fin.FinEffectivenessEstimator.update
+    set_fin = ControllerBase.set_fin_gain
+
+    def spy(self, xhat, u):
+        F = update(self, xhat, u)
+        seen.setdefault(id(self), []).append(F)
+        return F
+
+    monkeypatch.setattr(fin.FinEffectivenessEstimator, "update", spy)
+    monkeypatch.setattr(ControllerBase, "set_fin_gain", lambda self, F: (given.append(F), set_fin(self, F)))
+    log = simulate(Scenario(case=1, observer=obs, fin_scale=0.5, duration=25.0, fin_estimate="on"))
+    assert len(seen) == 1
+    (Fs,) = seen.values()
+    assert len(Fs) == log.t.size and min(Fs) < 0.9
+    if obs == "truth":
+        assert given == []
+    else:
+        assert given == Fs

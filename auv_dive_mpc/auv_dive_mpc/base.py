@@ -134,13 +134,31 @@ class ControllerBase:
         self.x_prev = None
         self.lam_full = np.zeros(self.cons.n_full)
         self.du_prev = None
+        self._fin_given = None
         if self.fin is not None:
             self.fin.reset()
 
     @property
     def fin_gain(self) -> float:
         """F^: the prediction's input matrix is F^ B (eq. 50-51; 1 without the estimate)."""
+        if self._fin_given is not None:
+            return self._fin_given
         return 1.0 if self.fin is None else self.fin.F
+
+    def set_fin_gain(self, F) -> None:
+        """F^ from the observer (its estimate on y, published with the load states as the
+        ``contract.FIN_GAIN`` joint): the prediction uses it and this controller skips
+        its own estimate, so a loop has one F^.  None: back to the own estimate.  Ignored
+        without the fin estimate (``config.fin_estimate`` off); a value that is not a
+        positive finite number keeps the last one."""
+        if self.fin is None:
+            return
+        if F is None:
+            self._fin_given = None
+            return
+        F = float(F)
+        if math.isfinite(F) and F > 0.0:
+            self._fin_given = F
 
     def forget_history(self) -> None:
         """The next estimate does not follow the last one (samples were missed): drop
@@ -240,7 +258,7 @@ class ControllerBase:
             if self.fin is not None:
                 self.fin.forget_history()
             return self._hold(t0, "nonfinite-state")
-        if self.fin is not None:       # F^ from x^(k) and this controller's u(k-1) (fin.py)
+        if self.fin is not None and self._fin_given is None:   # own F^ from x^(k), u(k-1) (fin.py)
             self.fin.update(xl, self.u_prev)
         return self._step(x, ref, t0)
 

@@ -235,8 +235,9 @@ class MpcNmol(ControllerBase):
                 rth = th
             if hook.use_forecast:                # v(i) into the same banded solve
                 seq = hook.forcing_sequence(band.order)
-        fin = self.fin
-        fh = 1.0 if fin is None else fin.F                       # F^ B (fin.py, ``fin_gain``)
+        fh = self._fin_given                                     # F^ B (fin.py): ``fin_gain`` inline
+        if fh is None:
+            fh = 1.0 if self.fin is None else self.fin.F
         gu = up * fh
         B0, B1, B2, B3 = self._Bl                                # (4 states: _band needs them)
         c0, c1, c2, c3 = c

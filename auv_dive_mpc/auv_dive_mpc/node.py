@@ -57,6 +57,9 @@ class MpcNode(nc.AnsweringNode, Node):
         load = getattr(ctrl.disturbance, 'load', None) if ctrl.disturbance is not None else None
         # The observer's load states arrive on their own topic (the session matches them by stamp).
         self.load_names = load.names if (load is not None and sc.observer != 'truth') else None
+        # ... with the observer's F^ as one more joint when the fin estimate is on
+        self.fin_names = (tuple(self.load_names) + (C.FIN_GAIN,)
+                          if self.load_names is not None and ctrl.fin is not None else None)
         ramp = None if sc.depth_ref_rate <= 0 else (lambda k, zt: sc.depth_reference(k * sc.Ts, zt))
         self.session = MpcSession(
             ctrl, [sc.z_ref, np.deg2rad(sc.theta_ref_deg)], sc.Ts_ns,
@@ -87,12 +90,20 @@ class MpcNode(nc.AnsweringNode, Node):
         self.session.on_sim_status(d['values'])
 
     def _on_dist(self, msg):
+        fin = None
         try:
-            t_ns, d = fc.disturbance_from_cdr(msg, self.load_names)
+            if self.fin_names is not None:
+                try:
+                    t_ns, v = fc.disturbance_from_cdr(msg, self.fin_names)
+                    d, fin = v[:-1], float(v[-1])
+                except nc.BadInput:   # no fin_gain joint (a bag from before it): the MPC's own F^
+                    t_ns, d = fc.disturbance_from_cdr(msg, self.load_names)
+            else:
+                t_ns, d = fc.disturbance_from_cdr(msg, self.load_names)
         except nc.BadInput as e:
             self.get_logger().warn(f'ignored disturbance state: {e}')
             return
-        self._publish(self.session.on_disturbance(t_ns, d))
+        self._publish(self.session.on_disturbance(t_ns, d, fin))
 
     def _on_ref(self, msg):
         try:

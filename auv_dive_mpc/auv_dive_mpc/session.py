@@ -88,7 +88,7 @@ class MpcSession:
         # estimator, or started alone): the estimate is then answered without d^
         self.load_expected = load_names is not None
         self.state_bias = state_bias
-        self.dist = {}            # t_ns -> d^
+        self.dist = {}            # t_ns -> (d^, the observer's F^ or None)
         self.waiting = {}         # t_ns -> (xhat, uncorrected, now) waiting for its d^
         self.Ts_ns = int(Ts_ns)
         self.max_coast_ns = int(max_coast_ns)
@@ -138,9 +138,10 @@ class MpcSession:
         self.pending_faults.append(('malformed_message', f'malformed {topic} ignored ({self.malformed} so far): '
                                                          f'{reason}'))
 
-    def on_disturbance(self, t_ns: int, d) -> List[Output]:
-        """The observer's load states d^(t_ns); answers the estimate that waited for them."""
-        self.dist[t_ns] = np.asarray(d, float)
+    def on_disturbance(self, t_ns: int, d, fin=None) -> List[Output]:
+        """The observer's load states d^(t_ns) (and its F^, ``fin``, when it sends one);
+        answers the estimate that waited for them."""
+        self.dist[t_ns] = (np.asarray(d, float), fin)
         if len(self.dist) > 64:
             for t in sorted(self.dist)[:-32]:
                 del self.dist[t]
@@ -218,7 +219,9 @@ class MpcSession:
     def _solve(self, t_ns: int, xhat: np.ndarray, faults: list, notes: list):
         """(StepResult, level) of one controller step; a failing step holds the command."""
         try:
-            d = self.dist.pop(t_ns, None) if self.load_names is not None else None
+            d, fin = self.dist.pop(t_ns, (None, None)) if self.load_names is not None else (None, None)
+            if fin is not None:            # the observer's F^ (contract.FIN_GAIN): one estimate per loop
+                self.ctrl.set_fin_gain(fin)
             if self.state_bias is not None:
                 d = self.state_bias.update(xhat, self.ctrl.u_prev, self.ctrl.fin_gain)
             self.ctrl.set_disturbance(d)

@@ -36,6 +36,18 @@ OBSERVER_DIAGNOSTICS = '/auv/observer/diagnostics'
 SIM_DIAGNOSTICS = '/auv/sim/diagnostics'
 
 ELEVATOR_JOINT = 'elevator'
+#: The observer's fin-effectiveness estimate F^ (auv_dive_msgs_py.fin), one more joint of
+#: DISTURBANCE_STATE when the fin estimate is on: the MPC predicts with it (one F^ per loop).
+FIN_GAIN = 'fin_gain'
+
+
+def disturbance_joints(names, d, fin=None) -> tuple:
+    """(joint names, positions) of DISTURBANCE_STATE: the load states d in ``names`` order,
+    then FIN_GAIN = F^ when the fin estimate is on (``fin`` not None)."""
+    names, values = tuple(names), [float(v) for v in d]
+    if fin is None:
+        return names, values
+    return names + (FIN_GAIN,), values + [float(fin)]
 HARDWARE_ID = 'auv_dive'
 
 #: Variance (m^2 or rad^2) put on the covariance diagonal for degrees of freedom
@@ -113,7 +125,8 @@ TOPICS: Dict[str, TopicSpec] = {t.name: t for t in (
               LOCKSTEP_QOS, 'estimated force.z = Z_wave, torque.y = M_wave (observers with a load model)'),
     TopicSpec(DISTURBANCE_STATE, 'sensor_msgs/msg/JointState', 'observer', ('mpc', 'recorder'),
               LOCKSTEP_QOS, "the observer's load states d: name = LoadModel.names (Z_wave, Z_wave_rate, "
-              "M_wave, M_wave_rate, Z_bias, M_bias), position = value; stamp = the estimate's"),
+              "M_wave, M_wave_rate, Z_bias, M_bias), position = value; stamp = the estimate's; with the "
+              "fin estimate on, one more joint fin_gain = F^ (the MPC's input gain)"),
     TopicSpec(REFERENCE, 'geometry_msgs/msg/PoseStamped', 'user', ('mpc', 'recorder'),
               LATCHED_QOS, 'depth and pitch setpoint, changeable at run time'),
     TopicSpec(MPC_DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray', 'mpc', ('recorder',),

@@ -45,6 +45,11 @@ class FinScaledInput:
     def d(self):
         return self.inner.d
 
+    @property
+    def fin_gain(self) -> float:
+        """F^, published with the load states for the MPC (contract.FIN_GAIN)."""
+        return self.fin.F
+
     def reset(self, x0=None) -> None:
         self.fin.reset()
         self.inner.reset(x0)

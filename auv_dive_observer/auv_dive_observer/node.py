@@ -158,7 +158,8 @@ class ObserverNode(nc.AnsweringNode, Node):
             if isinstance(o, Estimate):
                 if o.d is not None:
                     # the load states before the estimate: the MPC waits for both
-                    self.pub_d.publish(fc.disturbance_cdr(o.t_ns, self.load_model.names, o.d))
+                    self.pub_d.publish(fc.disturbance_cdr(o.t_ns, *C.disturbance_joints(self.load_model.names,
+                                                                                         o.d, o.fin)))
                     w = self.load_model.load(o.d)
                     self.pub_w.publish(fc.wave_wrench_cdr(o.t_ns, float(w[0]), float(w[1])))
                 self.pub.publish(fc.odometry_cdr(o.t_ns, o.xhat, o.cov))

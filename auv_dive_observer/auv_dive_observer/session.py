@@ -80,11 +80,13 @@ CMDS_MAX, CMDS_KEEP = 64, 32
 @dataclass(frozen=True)
 class Estimate:
     """x^(t_ns) = [w, q, z, theta] to publish; ``cov`` None (corrected) or COAST_COV;
-    ``d`` the load states d^(t_ns) of an observer with a load model (else None)."""
+    ``d`` the load states d^(t_ns) of an observer with a load model (else None);
+    ``fin`` its fin-effectiveness estimate F^, published with d (contract.FIN_GAIN), or None."""
     t_ns: int
     xhat: np.ndarray
     cov: Optional[np.ndarray] = None
     d: Optional[np.ndarray] = None
+    fin: Optional[float] = None
 
 
 Output = Union[Estimate, Diagnostic]
@@ -105,6 +107,8 @@ class ObserverSession:
         self.truth = obs is None
         # observers with a load model (issues 14, 17) also answer with their load states d^
         self.load_model = getattr(obs, 'load_model', None)
+        # ... and, with the fin estimate (estimators.FinScaledInput), with F^: the MPC's input gain
+        self.publishes_fin = self.load_model is not None and getattr(obs, 'fin_gain', None) is not None
         self.gate = gate if gate is not None else MeasurementGate()
         self.max_gap, self.u_wait_s = int(max_gap), float(u_wait_s)
         self.cmds = {}            # t_ns -> delta, commands not yet consumed
@@ -112,7 +116,7 @@ class ObserverSession:
         self.u_last = 0.0         # latest command received (0 before any, E14)
         self.u_last_t = None
         self.pending = []         # [(t_ns, y, arrival wall time)], sorted by stamp
-        self.answered = {}        # t_ns -> (xhat, cov, d) of the last few answered samples
+        self.answered = {}        # t_ns -> (xhat, cov, d, fin) of the last few answered samples
         self.last_t = None        # stamp of the last estimate
         self.count = 0            # estimates computed (retransmissions not counted)
         self.coast = 0            # estimates in a row not corrected by a measurement
@@ -164,8 +168,8 @@ class ObserverSession:
             return [self._diag(t_ns, DIAG_WARN, f'old measurement t = {seconds_from_ns(t_ns):.3f} s after '
                                f't = {seconds_from_ns(self.last_t):.3f} s: ignored', {'fault': 'old_y'})]
         if t_ns in self.answered:  # retransmission: answer again, do not update twice
-            xhat, cov, d = self.answered[t_ns]
-            return [Estimate(t_ns, xhat, cov, d)]
+            xhat, cov, d, fin = self.answered[t_ns]
+            return [Estimate(t_ns, xhat, cov, d, fin)]
         if any(e[0] == t_ns for e in self.pending):  # retransmission of a sample still waiting
             return []
         self.pending.append((t_ns, y, now))
@@ -279,12 +283,14 @@ class ObserverSession:
         self.cmds.pop(t_ns - self.Ts_ns, None)
         cov = None if corrected else COAST_COV
         d = self.obs.d if self.load_model is not None else None
-        self.answered[t_ns] = (xhat, cov, d)
+        fin = float(self.obs.fin_gain) if self.publishes_fin else None
+        self.answered[t_ns] = (xhat, cov, d, fin)
         if len(self.answered) > ANSWERED_KEEP:
             del self.answered[min(self.answered)]
         self.last_t = t_ns
         message = '; '.join(notes) if notes else (','.join(faults) if faults else None)
-        return self._answer(t_ns, xhat, ','.join(faults) or None, u_prev=u_prev, message=message, cov=cov, d=d)
+        return self._answer(t_ns, xhat, ','.join(faults) or None, u_prev=u_prev, message=message, cov=cov, d=d,
+                            fin=fin)
 
     def _applied(self, t_ns, started, u_prev, faults, notes) -> float:
         """u(k-1) as the actuator applied it (ActuatorGuard); a limited or non-finite command is said."""
@@ -298,14 +304,14 @@ class ObserverSession:
         return u_applied
 
     # --- outputs ------------------------------------------------------------------
-    def _answer(self, t_ns, xhat, fault, u_prev=None, message=None, cov=None, d=None) -> List[Output]:
+    def _answer(self, t_ns, xhat, fault, u_prev=None, message=None, cov=None, d=None, fin=None) -> List[Output]:
         self.count += 1
         values = {'k': t_ns // self.Ts_ns, 'kind': self.kind, 'fault': fault or ''}
         if u_prev is not None:
             values['u_prev'] = float(u_prev)
         if not self.truth:
             values['coast_samples'] = self.coast
-        return [Estimate(t_ns, xhat, cov, d),
+        return [Estimate(t_ns, xhat, cov, d, fin),
                 self._diag(t_ns, DIAG_WARN if fault else DIAG_OK, message or fault or 'ok', values)]
 
     @staticmethod

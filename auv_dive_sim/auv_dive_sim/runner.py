@@ -43,6 +43,7 @@ class RunLog:
     truncated: bool = False
     sea_surface: np.ndarray | None = None  # free-surface z over the CB at t_k (/auv/sea_surface)
     z_ref_used: np.ndarray | None = None   # the depth reference the controller saw (ramped or z_ref)
+    fin_gain: np.ndarray | None = None     # the observer's F^ the controller got (None: not sent)
 
     @property
     def reference(self) -> np.ndarray:
@@ -151,6 +152,9 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
     measure, plant_step, ctrl_step, set_dist = sensors.measure, plant.step, controller.step, controller.set_disturbance
     obs_update = None if observer is None else observer.update
     load_estimate = observer.load_estimate if has_load else None
+    # the observer's F^ travels with its load states (contract.FIN_GAIN), as in the graph
+    has_fin = has_load and getattr(observer, "fin_gain", None) is not None
+    from auv_dive_msgs_py.contract import disturbance_joints
     ramped = sc.depth_ref_rate > 0
     Lx, Ly, Lxh, Lcmd, Ldelta, Lwave = log.x, log.y, log.xhat, log.delta_cmd, log.delta, log.wave
     Lsolve, Lit, Lconv, Lviol, Lsea, Lzref = (log.solve_time_us, log.qp_iterations, log.converged,
@@ -178,8 +182,15 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
         if has_load:
             d = observer.d
             w_hat = load_estimate()
+            fin = None
+            if has_fin:
+                fin = float(observer.fin_gain)
+                controller.set_fin_gain(fin)
+                if log.fin_gain is None:
+                    log.fin_gain = np.full(K, np.nan)
+                log.fin_gain[k] = fin
             if sink is not None:
-                sink.disturbance_state(t_ns, observer.load_model.names, d)
+                sink.disturbance_state(t_ns, *disturbance_joints(observer.load_model.names, d, fin))
                 sink.wave_estimate(t_ns, w_hat)
             log.wave_hat[k] = w_hat
         elif state_bias is not None:

@@ -154,16 +154,18 @@ def _probe_step_cost(ctrl, log, ref, n: int = 3) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def _set_past(ctrl, xhat, u_run, k, dist=None) -> None:
+def _set_past(ctrl, xhat, u_run, k, dist=None, fin=None) -> None:
     """Hold u(k-1) and x^(k-1) as in the recorded run (the step reads both), and, given the
     run's load states ``dist``, the d^(k) the run's controller got (offset-free default, issue 17)."""
     ctrl.set_past(float(u_run[k - 1]) if k > 0 else 0.0, np.array(xhat[k - 1]) if k > 0 else None)
     if dist is not None:
         ctrl.set_disturbance(dist[k])
+    if fin is not None:        # the observer's F^ of the run: the MPC runs no copy of its own
+        ctrl.set_fin_gain(fin[k])
 
 
 def _replay_steps(ctrl, xhat, u_run, ref, idx, passes: int, collect=None, warmup: bool = True,
-                  limit_s: float | None = None, dist=None) -> tuple[np.ndarray, dict]:
+                  limit_s: float | None = None, dist=None, fin=None) -> tuple[np.ndarray, dict]:
     """Time ctrl.step on xhat[idx]: (passes x len(idx)) us, NaN where not run.
 
     Each contiguous stretch of idx starts from reset() (cold multipliers), as a
@@ -187,7 +189,7 @@ def _replay_steps(ctrl, xhat, u_run, ref, idx, passes: int, collect=None, warmup
             t_end = None if limit_s is None else time.perf_counter() + limit_s / len(stretches)
             for j in js:
                 k = idx[j]
-                _set_past(ctrl, xhat, u_run, k, dist)
+                _set_past(ctrl, xhat, u_run, k, dist, fin)
                 if p == first and collect is not None:
                     collect(ctrl, k)
                 x = xhat[k]
@@ -232,21 +234,21 @@ def _bench_mpc(log, model, ref, plan) -> tuple[dict, dict, list]:
                           c.lam_full[cons.index].copy()))
 
     times, info = _replay_steps(ctrl, log.xhat, log.delta_cmd, ref, idx, plan["mpc_passes"], collect,
-                                dist=log.dist)
+                                dist=log.dist, fin=log.fin_gain)
     per_state = np.median(times, axis=0)
     # Time the QP-building part alone (linearise + prediction + constraints).
     build = np.empty(K)
     ctrl.reset()
     gc.collect()
     for k in idx:
-        _set_past(ctrl, log.xhat, log.delta_cmd, k, log.dist)
+        _set_past(ctrl, log.xhat, log.delta_cmd, k, log.dist, log.fin_gain)
         t0 = time.perf_counter_ns()
         ctrl.build_qp(log.xhat[k], ref)
         build[k] = (time.perf_counter_ns() - t0) / 1e3
     # The same step with the exact QP solver instead of Hildreth (a what-if, same states).
     variants = {}
     alt = build_controller(log.scenario, qp_solver="daqp")[0]
-    t_alt, i_alt = _replay_steps(alt, log.xhat, log.delta_cmd, ref, idx, 1, dist=log.dist)
+    t_alt, i_alt = _replay_steps(alt, log.xhat, log.delta_cmd, ref, idx, 1, dist=log.dist, fin=log.fin_gain)
     variants["qp_solver=daqp"] = {**_stats(t_alt), "fallback_steps": int(i_alt["fallback_steps"]),
                                   "max_abs_delta_diff_to_run_rad":
                                       float(np.max(np.abs(i_alt["deltas"] - log.delta_cmd)))}
