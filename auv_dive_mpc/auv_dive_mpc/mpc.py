@@ -26,16 +26,13 @@ import numpy as np
 from .base import FEAS_TOL, ControllerBase, StepResult, result
 from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
 
-from .hildreth import QPResult, hildreth, hildreth2, solve_exact
+from .hildreth import QPResult, _positive, hildreth, hildreth2, solve_exact
 from .linearise import linearise_fast
 from .prediction import BandPrediction, prediction_matrices
 from .tuning import MpcConfig
 
 #: Slack of Hildreth's unconstrained check, step (d) (hildreth's default feas_tol).
 _UNC_TOL = 1e-12
-# x > 0.0 as a C-level callable: sum(map(_positive, xs)) runs no Python frame per step (a
-# generator or comprehension is a function call each in Python 3.11)
-_positive = (0.0).__lt__
 
 
 
@@ -90,7 +87,6 @@ class MpcNmol(ControllerBase):
             self._x_all = np.empty(band.n)
             self._fast_bounds = [(self._x_all[nx + band.rows[o]::nx], ymin, ymax)
                                  for (o, ymin, ymax) in self.output_bounds]
-            self._blk = band._blk        # Abar[:2, :2] in every block of T (BandPrediction.set_block)
         self._A2 = self._A[:2, :2].ravel().tolist()
         self._Gl = self._G.tolist()
         self._theta_rows = [0] + list(range(2, Nu + 1))          # Theta_j's row in BandPrediction.XT
@@ -212,11 +208,7 @@ class MpcNmol(ControllerBase):
         G = self._Gl
         j00, j01, j10, j11 = g_jacobian_rows(G, x1, x2)          # eq. (43)-(44)
         a00, a01, a10, a11 = self._A2
-        b00, b01, b10, b11 = self._blk                           # band.set_block, inline
-        b00.fill(-(a00 + j00))
-        b01.fill(-(a01 + j01))
-        b10.fill(-(a10 + j10))
-        b11.fill(-(a11 + j11))
+        band.set_block(a00 + j00, a01 + j01, a10 + j10, a11 + j11)
         if self._affine:                                         # E4: c = g(x^) - dg/dx x^
             g0, g1 = g_rows(G, x1, x2)
             c = [g0 - (j00 * x1 + j01 * x2), g1 - (j10 * x1 + j11 * x2), 0.0, 0.0]
@@ -229,15 +221,13 @@ class MpcNmol(ControllerBase):
         rz, rth = ref.tolist()
         seq = cb = None
         hook = self.disturbance
-        if hook is not None and hook.d is not None:   # the load estimate (disturbance.py)
+        if hook is not None and hook.active:      # the load estimate (disturbance.py)
             cb, th = hook.fast_terms()
             if cb is not None:
                 rth = th
             if hook.use_forecast:                # v(i) into the same banded solve
                 seq = hook.forcing_sequence(band.order)
-        fh = self._fin_given                                     # F^ B (fin.py): ``fin_gain`` inline
-        if fh is None:
-            fh = 1.0 if self.fin is None else self.fin.F
+        fh = self.fin_gain                                       # F^ B (fin.py)
         gu = up * fh
         B0, B1, B2, B3 = self._Bl                                # (4 states: _band needs them)
         c0, c1, c2, c3 = c

@@ -58,7 +58,7 @@ class MpcNode(nc.AnsweringNode, Node):
         # The observer's load states arrive on their own topic (the session matches them by stamp).
         self.load_names = load.names if (load is not None and sc.observer != 'truth') else None
         # ... with the observer's F^ as one more joint when the fin estimate is on
-        self.fin_names = (tuple(self.load_names) + (C.FIN_GAIN,)
+        self.fin_names = (C.disturbance_names(self.load_names, fin=True)
                           if self.load_names is not None and ctrl.fin is not None else None)
         ramp = None if sc.depth_ref_rate <= 0 else (lambda k, zt: sc.depth_reference(k * sc.Ts, zt))
         self.session = MpcSession(
@@ -95,7 +95,7 @@ class MpcNode(nc.AnsweringNode, Node):
             if self.fin_names is not None:
                 try:
                     t_ns, v = fc.disturbance_from_cdr(msg, self.fin_names)
-                    d, fin = v[:-1], float(v[-1])
+                    d, fin = v[:-1], float(v[-1])     # F^ is the last joint (disturbance_names)
                 except nc.BadInput:   # no fin_gain joint (a bag from before it): the MPC's own F^
                     t_ns, d = fc.disturbance_from_cdr(msg, self.load_names)
             else:

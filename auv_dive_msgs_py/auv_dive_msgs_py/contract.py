@@ -41,13 +41,17 @@ ELEVATOR_JOINT = 'elevator'
 FIN_GAIN = 'fin_gain'
 
 
+def disturbance_names(names, fin: bool) -> tuple:
+    """The joint names of DISTURBANCE_STATE: the load states' ``names``, then FIN_GAIN when
+    the observer sends F^ (its last position)."""
+    return tuple(names) + ((FIN_GAIN,) if fin else ())
+
+
 def disturbance_joints(names, d, fin=None) -> tuple:
-    """(joint names, positions) of DISTURBANCE_STATE: the load states d in ``names`` order,
-    then FIN_GAIN = F^ when the fin estimate is on (``fin`` not None)."""
-    names, values = tuple(names), [float(v) for v in d]
-    if fin is None:
-        return names, values
-    return names + (FIN_GAIN,), values + [float(fin)]
+    """(joint names, positions) of DISTURBANCE_STATE for the load states d in ``names`` order
+    and F^ = ``fin`` (None: not sent)."""
+    values = [float(v) for v in d]
+    return disturbance_names(names, fin is not None), values if fin is None else values + [float(fin)]
 HARDWARE_ID = 'auv_dive'
 
 #: Variance (m^2 or rad^2) put on the covariance diagonal for degrees of freedom

@@ -222,22 +222,8 @@ class FinEffectivenessEstimator:
             del y[0], us[0]
         (z0, th0), (z1, th1), (z2, th2) = y
         u = us[1]                     # u over [k-2, k-1)
-        # W, Q of the two sample intervals (``_wq``, written out)
-        Ts = self.Ts
-        kzw = self.kzw
-        kq_ts = Ts * self.kq
-        if self.linear_kinematics:
-            U = self.U
-            w0 = ((z1 - z0) / Ts + U * th0) / kzw
-            w1 = ((z2 - z1) / Ts + U * th1) / kzw
-        else:
-            U = self.U
-            thm = 0.5 * (th0 + th1)
-            w0 = ((z1 - z0) / Ts + U * math.sin(thm)) / (kzw * math.cos(thm))
-            thm = 0.5 * (th1 + th2)
-            w1 = ((z2 - z1) / Ts + U * math.sin(thm)) / (kzw * math.cos(thm))
-        q0 = (th1 - th0) / kq_ts
-        q1 = (th2 - th1) / kq_ts
+        w0, q0 = self._wq(z0, th0, z1, th1)
+        w1, q1 = self._wq(z1, th1, z2, th2)
         (a00, a01, a02, a03), (a10, a11, a12, a13) = self.A2
         (g00, g01, g02), (g10, g11, g12) = self.G
         b0, b1, b2 = w0 * abs(w0), q0 * abs(q0), w0 * q0

@@ -62,6 +62,13 @@ class FinScaledInput:
         return self.inner.update(y_k, F * float(u_prev))
 
 
+def sends_fin_gain(obs) -> bool:
+    """Whether an observer sends its F^ with its load states (contract.FIN_GAIN): one with a
+    load model and the fin estimate (``FinScaledInput``).  The runner and the observer
+    session both ask this."""
+    return getattr(obs, "load_model", None) is not None and getattr(obs, "fin_gain", None) is not None
+
+
 def build_estimator(sc):
     obs = _build_estimator(sc)
     if obs is not None and getattr(sc, "fin_estimate_on", False):

@@ -65,6 +65,7 @@ from auv_dive_msgs_py.actuator import ActuatorGuard
 from auv_dive_msgs_py.contract import (DIAG_OK, DIAG_WARN, UNOBSERVED_VARIANCE, Diagnostic,
                                        seconds_from_ns)
 
+from .estimators import sends_fin_gain
 from .gate import MeasurementGate, RestartGate
 
 __all__ = ['ObserverSession', 'Estimate', 'Diagnostic', 'COAST_COV']
@@ -108,7 +109,7 @@ class ObserverSession:
         # observers with a load model (issues 14, 17) also answer with their load states d^
         self.load_model = getattr(obs, 'load_model', None)
         # ... and, with the fin estimate (estimators.FinScaledInput), with F^: the MPC's input gain
-        self.publishes_fin = self.load_model is not None and getattr(obs, 'fin_gain', None) is not None
+        self.publishes_fin = sends_fin_gain(obs)
         self.gate = gate if gate is not None else MeasurementGate()
         self.max_gap, self.u_wait_s = int(max_gap), float(u_wait_s)
         self.cmds = {}            # t_ns -> delta, commands not yet consumed

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from auv_dive_msgs_py.contract import disturbance_joints
 from auv_dive_msgs_py.model import get_model
 
 from auv_dive_msgs_py.scenario import Scenario
@@ -128,6 +129,10 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
     observer = build_observer(sc)
     controller, state_bias = build_control(sc)
     has_load = getattr(observer, "load_model", None) is not None
+    # the observer's F^ travels with its load states (contract.FIN_GAIN), as in the graph
+    from auv_dive_observer.estimators import sends_fin_gain
+
+    has_fin = sends_fin_gain(observer)
     ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
     K = sc.steps
     Ts_ns = sc.Ts_ns
@@ -137,6 +142,7 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
         solve_time_us=np.zeros(K), qp_iterations=np.zeros(K, int), converged=np.ones(K, bool),
         max_violation=np.zeros(K), sea_surface=np.zeros(K), z_ref_used=np.zeros(K),
         wave_hat=np.full((K, 2), np.nan) if has_load else None,
+        fin_gain=np.full(K, np.nan) if has_fin else None,
     )
     if sink is not None:
         sink.reference(0, ref)
@@ -152,9 +158,6 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
     measure, plant_step, ctrl_step, set_dist = sensors.measure, plant.step, controller.step, controller.set_disturbance
     obs_update = None if observer is None else observer.update
     load_estimate = observer.load_estimate if has_load else None
-    # the observer's F^ travels with its load states (contract.FIN_GAIN), as in the graph
-    has_fin = has_load and getattr(observer, "fin_gain", None) is not None
-    from auv_dive_msgs_py.contract import disturbance_joints
     ramped = sc.depth_ref_rate > 0
     Lx, Ly, Lxh, Lcmd, Ldelta, Lwave = log.x, log.y, log.xhat, log.delta_cmd, log.delta, log.wave
     Lsolve, Lit, Lconv, Lviol, Lsea, Lzref = (log.solve_time_us, log.qp_iterations, log.converged,
@@ -186,8 +189,6 @@ def simulate(sc: Scenario, plant=None, sink=None, progress=None) -> RunLog:
             if has_fin:
                 fin = float(observer.fin_gain)
                 controller.set_fin_gain(fin)
-                if log.fin_gain is None:
-                    log.fin_gain = np.full(K, np.nan)
                 log.fin_gain[k] = fin
             if sink is not None:
                 sink.disturbance_state(t_ns, *disturbance_joints(observer.load_model.names, d, fin))

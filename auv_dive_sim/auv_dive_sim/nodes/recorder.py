@@ -257,11 +257,11 @@ def missed_start(first_sample_ns, n_messages: int) -> str | None:
     The first ground-truth sample is not t = 0; or messages of a run were recorded but
     no sample at all (the recorder joined as the run ended: a bag with a status or two
     is not a recording of the run).  Nothing recorded at all is a whole, empty bag."""
-    how = ('(start the recorder before the sim, or give the sim -p wait_for:=observer,mpc,recorder)')
+    how = '(start the recorder before the sim, or give the sim -p wait_for:=observer,mpc,recorder)'
     if first_sample_ns is None:
         if n_messages > 0:
             return (f'recorder: missed the start of the run: {n_messages} messages but no sample '
-                    f'(/auv/ground_truth) in the bag {how}')
+                    f'({C.GROUND_TRUTH}) in the bag {how}')
         return None
     if first_sample_ns > 0:
         return (f'recorder: missed the start of the run: the first sample in the bag is t = '

@@ -380,9 +380,9 @@ class WaveField:
         x_j = x_0 + j dx, so P_j = P_0 rho^j with rho = e^{k dx (sin(theta) - i cos(beta))}:
         the rows of P come from products (doubling: rows n..2n-1 are rows 0..n-1 times
         rho^n) and the step needs 3N exponentials instead of S N.  The powers carry
-        ~log2(S) roundings per entry (checked against the reference to 1e-12).
+        ~log2(S) roundings per entry (tests/test_wave_fast.py: 1e-13 of the load scale).
         """
-        N, S = self.omega.size, self.strips.n
+        S = self.strips.n
         E3 = self._E3
         c = self._deep_coef
         c[0, 0], c[1, 0], c[2, 0] = self._x0 * st, self.dx * st, -z
