@@ -92,3 +92,18 @@ def sigint_default() -> None:
     background (non-interactive shells ignore SIGINT there, and children inherit that)
     must still see the child react to Ctrl-C as it does at a terminal."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def returncodes_report(res) -> str:
+    """A launched graph's return codes, with the log tail of every node that did not exit 0
+    (a node that hung at its stop has its stacks there: procs.stop sends SIGUSR1 first)."""
+    out = [repr(res["returncodes"])]
+    for role, rc in res["returncodes"].items():
+        if rc != 0:
+            try:
+                with open(res["logs"][role], encoding="utf-8", errors="replace") as f:
+                    tail = f.readlines()[-40:]
+            except OSError as e:
+                tail = [f"(no log: {e})"]
+            out.append(f"--- {role} (rc {rc}), last lines of its log:\n" + "".join(tail))
+    return "\n".join(out)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import isolated_env
+from conftest import isolated_env, returncodes_report
 
 ENV = isolated_env()
 DDS_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
@@ -42,7 +42,7 @@ def test_graph_equals_inprocess_with_load_estimate(tmp_path, opts):
 
     sc = Scenario(duration=4.0, **opts)
     res = run_graph(sc, str(tmp_path / "run"), mode="lockstep", extra_env={k: ENV[k] for k in DDS_KEYS})
-    assert all(rc == 0 for rc in res["returncodes"].values()), res["returncodes"]
+    assert all(rc == 0 for rc in res["returncodes"].values()), returncodes_report(res)
     assert res["sim"]["complete"] is True and res["sim"]["timeouts"] == 0
     K = sc.steps
     log = simulate(sc)

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import VENV_BIN, assert_bad_input, isolated_env
+from conftest import VENV_BIN, assert_bad_input, isolated_env, returncodes_report
 
 ENV = isolated_env()
 ROS2 = os.path.join(VENV_BIN, "ros2")
@@ -197,7 +197,7 @@ def test_lockstep_graph_equals_inprocess(tmp_path):
     res = run_graph(sc, str(tmp_path / "run"), mode="lockstep", extra_env={k: ENV[k] for k in DDS_KEYS})
     K = sc.steps
     assert K == 1000
-    assert all(rc == 0 for rc in res["returncodes"].values()), res["returncodes"]
+    assert all(rc == 0 for rc in res["returncodes"].values()), returncodes_report(res)
     for t in LOCKSTEP_TOPICS:
         assert res["topics"][t] == K, (t, res["topics"])
     assert res["topics"]["/auv/reference"] == 1

@@ -5,6 +5,7 @@ functions that need it.
 """
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -40,6 +41,13 @@ class StopFlag:
 #: Environment variable: a directory; each node then runs under cProfile and leaves PROG.prof there.
 PROFILE_ENV = 'AUV_DIVE_PROFILE'
 
+#: Signal that makes a node write every thread's Python stack to stderr and go on (``kill -USR1 PID``);
+#: the launcher sends it to a node that let SIGINT go unanswered, before SIGTERM.
+STACKS_SIGNAL = signal.SIGUSR1
+#: Wall seconds the rclpy teardown (executor, node, context) may take after the node's own work is
+#: done; past it every stack goes to stderr and the process exits 1 instead of hanging until SIGKILL.
+TEARDOWN_S = 5.0
+
 
 def node_main(prog: str, build: Callable, args=None) -> int:
     """Run a node: ``build(rclpy_args, stop) -> node`` with ``node.run(stop) -> int``.
@@ -56,6 +64,8 @@ def node_main(prog: str, build: Callable, args=None) -> int:
 
     argv = sys.argv if args is None else args
     stop = StopFlag()
+    # the C-level dump works while the main thread is blocked inside rclpy with the GIL held
+    faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
     node = None
     try:
         check_ros_args(argv)
@@ -79,17 +89,24 @@ def node_main(prog: str, build: Callable, args=None) -> int:
         return 2
     finally:
         if node is not None:
-            try:
-                node.close()
-            except Exception:  # pragma: no cover - best effort at exit
-                pass
-            try:
-                node.destroy_node()
-            except Exception:  # pragma: no cover
-                pass
+            node.close()   # the node's own files (the recorder's bag): not bounded
+        sys.stderr.flush()
+        faulthandler.dump_traceback_later(TEARDOWN_S, exit=True, file=sys.stderr)
+        _teardown(node, rclpy)
+        faulthandler.cancel_dump_traceback_later()
+
+
+def _teardown(node, rclpy) -> None:
+    """The executor's shutdown, destroy_node() and rclpy's shutdown: best effort, as the
+    process ends (node_main bounds it in time)."""
+    ex = getattr(node, 'ex', None)
+    for step in ((lambda: ex.shutdown(timeout_sec=0)) if ex is not None else None,
+                 node.destroy_node if node is not None else None, rclpy.try_shutdown):
+        if step is None:
+            continue
         try:
-            rclpy.try_shutdown()
-        except Exception:  # pragma: no cover
+            step()
+        except Exception:  # pragma: no cover - best effort at exit
             pass
 
 
@@ -241,8 +258,7 @@ class AnsweringNode:
         return 0
 
     def close(self):
-        if getattr(self, 'ex', None) is not None:
-            self.ex.shutdown(timeout_sec=0)
+        """The node's own resources (none here); node_main shuts the executor down."""
 
 
 class RawTaker:

@@ -30,6 +30,7 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from auv_dive_msgs_py.errors import BadInput
+from auv_dive_msgs_py.node.runtime import STACKS_SIGNAL
 
 from .ros2_shim import ShimError, run_command
 
@@ -124,9 +125,13 @@ def start(argv: List[str], env: Dict[str, str], log_path: str, mode: str = 'w') 
 
 
 def stop(procs: Dict[str, subprocess.Popen], names: List[str], grace_s: float) -> None:
-    """SIGINT, then SIGTERM after grace_s, then SIGKILL; waits for each (never leaves one behind)."""
+    """SIGINT, then SIGTERM after grace_s, then SIGKILL; waits for each (never leaves one behind).
+
+    A node still running grace_s after SIGINT is stuck: before SIGTERM it gets SIGUSR1,
+    on which it writes every thread's stack to its log (node_main's STACKS_SIGNAL)."""
     live = [n for n in names if procs.get(n) is not None and procs[n].poll() is None]
-    for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
+    for sig, wait in ((signal.SIGINT, grace_s), (STACKS_SIGNAL, 0.5), (signal.SIGTERM, grace_s),
+                      (signal.SIGKILL, 10.0)):
         for n in live:
             try:
                 procs[n].send_signal(sig)

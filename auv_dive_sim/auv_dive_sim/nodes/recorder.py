@@ -231,8 +231,6 @@ class RecorderNode(Node):
         if getattr(self, 'taker', None) is not None:
             self.taker.close()
             self.taker = None
-        if getattr(self, 'ex', None) is not None:
-            self.ex.shutdown(timeout_sec=0)
 
 
 def check_free_space(bag: str, min_free_mb: float) -> None:

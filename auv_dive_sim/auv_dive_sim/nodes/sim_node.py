@@ -377,7 +377,7 @@ class SimNode(Node):
         return bool(self.foreign_found)
 
     def close(self):
-        self.ex.shutdown(timeout_sec=0)
+        """Nothing of its own to close; node_main shuts the executor down."""
 
 
 def main(args=None) -> int:
