@@ -7,7 +7,8 @@ participant is made) and check the three defences:
 
 * SIGUSR1 writes every thread's stack to stderr and the node goes on;
 * the rclpy teardown after the node's work is bounded (TEARDOWN_S): past it the
-  stacks go to stderr and the process exits 1; the node's own close() has run;
+  stacks go to stderr and the process exits with its run's code (0 here) if the stuck
+  call released the GIL, else with 1 at 2 TEARDOWN_S; the node's own close() has run;
 * procs.stop sends SIGUSR1 to a node still running grace_s after SIGINT, so the
   stack of a stuck node is in its log before it is killed.
 """
@@ -46,7 +47,10 @@ class StandIn:
 
     def destroy_node(self):
         if MODE == 'stuck_in_teardown':
-            time.sleep(120)
+            time.sleep(120)                  # blocked with the GIL released
+        elif MODE == 'stuck_in_teardown_gil':
+            import ctypes
+            ctypes.PyDLL(None).sleep(120)    # libc sleep with the GIL held
 
 
 sys.exit(node_main('stand_in', lambda argv, stop: StandIn(), ['stand_in']))
@@ -99,23 +103,28 @@ def test_sigusr1_writes_the_stacks_and_the_node_goes_on():
 
 
 @pytest.mark.slow
-def test_a_hanging_teardown_exits_1_with_its_stack():
+@pytest.mark.parametrize("mode, rc, after", [("stuck_in_teardown", 0, 1), ("stuck_in_teardown_gil", 1, 2)])
+def test_a_hanging_teardown_is_cut_short_with_its_stack(mode, rc, after):
     from auv_dive_msgs_py.node.runtime import TEARDOWN_S
 
-    p, line = _start('stuck_in_teardown')
-    t0 = time.monotonic()
+    p, line = _start(mode)
     try:
         assert line.strip() == 'running'
+        t0 = time.monotonic()
         p.send_signal(signal.SIGINT)
-        out, err = _finish(p, TEARDOWN_S + 20.0)
+        out, err = _finish(p, 2 * TEARDOWN_S + 20.0)
+        waited = time.monotonic() - t0
     finally:
         if p.poll() is None:
             p.kill()
-    waited = time.monotonic() - t0
-    assert p.returncode == 1, (p.returncode, err)
+    assert p.returncode == rc, (p.returncode, err)
     assert 'closed' in out                      # the node's own close() was not cut short
-    assert 'Timeout' in err and 'in destroy_node' in err, err
-    assert TEARDOWN_S - 0.5 < waited < TEARDOWN_S + 15.0, waited
+    assert 'in destroy_node' in err, err        # where it hung
+    if rc == 0:
+        assert 'stand_in: rclpy teardown still running after' in err, err
+    else:
+        assert 'Timeout' in err, err            # faulthandler's own dump, then exit 1
+    assert after * TEARDOWN_S - 0.5 < waited < after * TEARDOWN_S + 15.0, waited
 
 
 def test_stop_dumps_the_stack_of_a_stuck_node_into_its_log(tmp_path):

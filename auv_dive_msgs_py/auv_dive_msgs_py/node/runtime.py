@@ -9,6 +9,7 @@ import faulthandler
 import os
 import signal
 import sys
+import threading
 import time
 from typing import Any, Callable, Dict, Optional
 
@@ -44,9 +45,10 @@ PROFILE_ENV = 'AUV_DIVE_PROFILE'
 #: Signal that makes a node write every thread's Python stack to stderr and go on (``kill -USR1 PID``);
 #: the launcher sends it to a node that let SIGINT go unanswered, before SIGTERM.
 STACKS_SIGNAL = signal.SIGUSR1
-#: Wall seconds the rclpy teardown (executor, node, context) may take after the node's own work is
-#: done; past it every stack goes to stderr and the process exits 1 instead of hanging until SIGKILL.
-TEARDOWN_S = 5.0
+#: Wall seconds the rclpy teardown (executor, node, context) may take once the node's own work is
+#: done (the recorder's bag closed): past it the node writes every stack to stderr and exits with
+#: the code of its run, without the rest of the teardown (``_bounded_teardown``).
+TEARDOWN_S = 3.0
 
 
 def node_main(prog: str, build: Callable, args=None) -> int:
@@ -67,6 +69,7 @@ def node_main(prog: str, build: Callable, args=None) -> int:
     # the C-level dump works while the main thread is blocked inside rclpy with the GIL held
     faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
     node = None
+    rc = 1      # an exception of our own code: its traceback, then exit 1
     try:
         check_ros_args(argv)
         try:
@@ -76,29 +79,58 @@ def node_main(prog: str, build: Callable, args=None) -> int:
         node = build(argv, stop)
         prof_dir = os.environ.get(PROFILE_ENV, '')
         if not prof_dir:
-            return int(node.run(stop) or 0)
-        # a benchmark aid (issue 16): the run loop under cProfile, stats to DIR/PROG.prof
-        import cProfile
-        prof = cProfile.Profile()
-        try:
-            return int(prof.runcall(node.run, stop) or 0)
-        finally:
-            prof.dump_stats(os.path.join(prof_dir, f'{prog}.prof'))
+            rc = int(node.run(stop) or 0)
+        else:
+            # a benchmark aid (issue 16): the run loop under cProfile, stats to DIR/PROG.prof
+            import cProfile
+            prof = cProfile.Profile()
+            try:
+                rc = int(prof.runcall(node.run, stop) or 0)
+            finally:
+                prof.dump_stats(os.path.join(prof_dir, f'{prog}.prof'))
     except BadInput as e:
         print(f'{prog}: {e}', file=sys.stderr, flush=True)
-        return 2
+        rc = 2
     finally:
         if node is not None:
             node.close()   # the node's own files (the recorder's bag): not bounded
+        _bounded_teardown(prog, node, rclpy, rc)
+    return rc
+
+
+def _bounded_teardown(prog: str, node, rclpy, rc: int) -> None:
+    """``_teardown`` within TEARDOWN_S wall seconds, else the stacks on stderr and exit ``rc``.
+
+    The node's work is done here, so a teardown stuck inside rclpy or the middleware must
+    neither hold the process until the launcher's SIGKILL nor change what the run reports.
+    A watchdog thread does the exit if the stuck call released the GIL; if it holds it
+    (no Python thread can run), faulthandler's C thread dumps the stacks at 2 TEARDOWN_S
+    and exits 1."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    done = threading.Event()
+
+    def watchdog():
+        if done.wait(TEARDOWN_S):
+            return
+        print(f'{prog}: rclpy teardown still running after {TEARDOWN_S:g} s: exiting {rc} without it '
+              f'(stacks follow)', file=sys.stderr, flush=True)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
         sys.stderr.flush()
-        faulthandler.dump_traceback_later(TEARDOWN_S, exit=True, file=sys.stderr)
+        os._exit(rc)
+
+    threading.Thread(target=watchdog, name='teardown-watchdog', daemon=True).start()
+    faulthandler.dump_traceback_later(2 * TEARDOWN_S, exit=True, file=sys.stderr)
+    try:
         _teardown(node, rclpy)
+    finally:
+        done.set()
         faulthandler.cancel_dump_traceback_later()
 
 
 def _teardown(node, rclpy) -> None:
     """The executor's shutdown, destroy_node() and rclpy's shutdown: best effort, as the
-    process ends (node_main bounds it in time)."""
+    process ends."""
     ex = getattr(node, 'ex', None)
     for step in ((lambda: ex.shutdown(timeout_sec=0)) if ex is not None else None,
                  node.destroy_node if node is not None else None, rclpy.try_shutdown):
