@@ -155,6 +155,13 @@ def test_item1_foreign_sim_in_the_domain_fails_the_launch(tmp_path):
     flog = open(tmp_path / "foreign.log", "w")
     foreign = subprocess.Popen(argv, env=env2, stdout=flog, stderr=subprocess.STDOUT)
     try:
+        # the launch must start with the foreign sim in the domain: on a loaded machine its
+        # start-up (imports, gains) can take longer than the whole 8 s launch
+        t_end = time.monotonic() + 120.0
+        while "sim_node: progress" not in (tmp_path / "foreign.log").read_text() and foreign.poll() is None:
+            assert time.monotonic() < t_end, (tmp_path / "foreign.log").read_text()
+            time.sleep(0.1)
+        assert foreign.poll() is None, (tmp_path / "foreign.log").read_text()
         p = run_cli("launch", "--case", "1", "--duration", "8", "--out", tmp_path / "run", "--no-figures",
                     "--quiet", timeout=300)
     finally:
