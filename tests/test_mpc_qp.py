@@ -103,7 +103,8 @@ def test_hildreth_matches_exact_solver_on_closed_loop_qps():
 
 def test_controller_fallback_is_flagged_and_feasible():
     m = get_model("paper")
-    ctrl = make_controller("mpc-nmol", m, "paper", hildreth_max_iter=2)
+    # the paper's handling: no exact solve, the input/rate box fallback
+    ctrl = make_controller("mpc-nmol", m, "paper", hildreth_max_iter=2, exact_fallback=False)
     x = np.zeros(4)
     seen = 0
     for _ in range(200):
@@ -164,14 +165,26 @@ def test_e12_dependent_constraints_stop_at_cap():
 @pytest.mark.slow
 def test_infeasible_output_bounds_fallback_never_nan():
     m = get_model("paper")
+    n_box_only = 0
     for tuning in ("paper", "default"):
         ctrl = make_controller("mpc-nmol", m, tuning, theta_min_rad=-0.05, theta_max_rad=0.05)
         x = np.array([0.0, 0.3, 1.0, 0.8])          # pitch far above its bound, pitching up
         for _ in range(20):
             r = ctrl.step(x, REF)
             assert math.isfinite(r.delta) and abs(r.delta) <= ctrl.u_max
-            assert r.fallback is not None and r.max_violation > 0
+            # the pitch rows no move can satisfy are reported (flag, least violation) and left out;
+            # the step is the exact minimiser of the QP that remains (DAQP on the same rows)
+            assert "unreachable-output-bound" in r.status and r.max_violation > 0.1, r
+            assert r.fallback is None, r
+            qp, cons = ctrl.last_qp, ctrl.last_cons
+            rows = np.ones(len(cons.index), bool)
+            if "infeasible-output-bounds" in r.status:   # the kept output rows conflict: box rows only
+                rows = cons.index < ctrl.cons.n_box
+                n_box_only += 1
+            ex = solve_exact(qp.E, qp.F, qp.M[rows], qp.gamma[rows], scaled=True)
+            assert ex.converged and np.max(np.abs(r.du - ex.u)) <= 1e-9 * max(1.0, np.max(np.abs(ex.u)))
             x = m.step(x, r.delta)
+    assert n_box_only > 0      # both branches: rows left out one by one, and all together
 
 
 def test_nonfinite_state_holds_previous_command():

@@ -16,7 +16,7 @@ import numpy as np
 
 from auv_dive_msgs_py.errors import BadInput
 
-from .constraints import ConstraintBuilder
+from .constraints import FEAS_TOL, ConstraintBuilder
 from .tuning import MpcConfig
 
 __all__ = ['ControllerBase', 'StepResult', 'FEAS_TOL', 'result']
@@ -25,8 +25,6 @@ __all__ = ['ControllerBase', 'StepResult', 'FEAS_TOL', 'result']
 # byte order fails it and takes the general conversion, which gives the same numbers)
 _F64 = np.dtype(np.float64)
 
-#: Post-solve feasibility tolerance on M du <= gamma (rad or m).
-FEAS_TOL = 1e-7
 
 
 def _all_finite(values) -> bool:

@@ -23,6 +23,15 @@ Two reductions, both exact:
   response, no input can help; its violation is reported separately;
 * rows implied by the rate box alone (sum_j |a_j| du_max <= b) are dropped:
   the rate rows stay, so the feasible set is unchanged.
+
+One reduction that applies only to a QP with no solution: a row the rate box
+cannot reach (b < -sum_j |a_j| du_max - FEAS_TOL: even the best move violates
+it) makes the QP infeasible, and Hildreth's multipliers then grow for its whole
+iteration budget (measured: kf-wave near the surface, 70 of 2,000 Case 2 steps,
+1,000 sweeps and up to 110 ms each).  Such rows are dropped as the empty rows
+are, with their least violation, -(b + sum_j |a_j| du_max), reported in
+``unreachable``; the QP keeps the rows some move can satisfy.  A feasible QP has
+no such row, so its rows are exactly those above.
 """
 from __future__ import annotations
 
@@ -32,6 +41,10 @@ import numpy as np
 
 from .hildreth import ZERO_ROW
 
+#: Post-solve feasibility tolerance on M du <= gamma (rad or m); a row counts as unreachable
+#: only when even the best move in the rate box violates it by more than this.
+FEAS_TOL = 1e-7
+
 
 @dataclass(frozen=True)
 class Constraints:
@@ -39,7 +52,7 @@ class Constraints:
     gamma: np.ndarray
     index: np.ndarray        # position of each kept row in the full layout
     n_full: int
-    unreachable: float       # largest violation among dropped empty rows (0 if none)
+    unreachable: float       # largest least-violation among dropped rows no move can satisfy (0 if none)
 
 
 class ConstraintBuilder:
@@ -81,8 +94,18 @@ class ConstraintBuilder:
             if empty.any():
                 v = max(float(np.max(-g_lo[empty], initial=0.0)), float(np.max(-g_hi[empty], initial=0.0)))
                 unreachable = max(unreachable, v)
-            k_lo = np.flatnonzero(~empty & (reach > g_lo))
-            k_hi = np.flatnonzero(~empty & (reach > g_hi))
+            # rows no move in the rate box satisfies (an infeasible QP, module docstring)
+            out_lo = ~empty & (g_lo < -reach - FEAS_TOL)
+            out_hi = ~empty & (g_hi < -reach - FEAS_TOL)
+            if out_lo.any() or out_hi.any():
+                v = max(float(np.max(-(g_lo + reach)[out_lo], initial=0.0)),
+                        float(np.max(-(g_hi + reach)[out_hi], initial=0.0)))
+                unreachable = max(unreachable, v)
+                k_lo = np.flatnonzero(~empty & ~out_lo & (reach > g_lo))
+                k_hi = np.flatnonzero(~empty & ~out_hi & (reach > g_hi))
+            else:
+                k_lo = np.flatnonzero(~empty & (reach > g_lo))
+                k_hi = np.flatnonzero(~empty & (reach > g_hi))
             if k_lo.size:
                 Ms.append(-T[k_lo]); gs.append(g_lo[k_lo]); idx.append(base + k_lo)
             if k_hi.size:

@@ -209,8 +209,21 @@ def hildreth(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
     return QPResult(u, lam_a, it, converged, viol, active, "optimal" if converged else "max-iter")
 
 
-def solve_exact(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray) -> QPResult:
-    """The same QP solved by DAQP (exact active-set solver), no regularisation."""
+def solve_exact(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
+                scaled: bool = False) -> QPResult:
+    """The same QP solved by DAQP (exact active-set solver), no regularisation.
+
+    ``scaled``: solve it in u = D v with D = diag(E)^-1/2 (Jacobi), so that an E whose
+    condition number comes from the scale of its variables is well conditioned for DAQP
+    (measured: cond 1.7e8 -> about 1; unscaled, DAQP returned "optimal" with a box row
+    violated by 0.016).  Same minimiser in exact arithmetic."""
+    if scaled:
+        dE = np.diag(E)
+        if np.all(dE > 0.0) and np.all(np.isfinite(dE)):
+            D = 1.0 / np.sqrt(dE)
+            r = solve_exact(E * np.outer(D, D), F * D, M * D, gamma)
+            u = r.u * D
+            return QPResult(u, r.lam, r.iterations, r.converged, _violation(M, gamma, u), r.active, r.status)
     import daqp
 
     n = E.shape[0]

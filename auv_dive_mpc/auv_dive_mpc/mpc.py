@@ -34,6 +34,12 @@ from .tuning import MpcConfig
 #: Slack of Hildreth's unconstrained check, step (d) (hildreth's default feas_tol).
 _UNC_TOL = 1e-12
 
+#: Condition number of E above which Hildreth's dual sweeps stall: such a step goes to DAQP
+#: (exact) without them.  Measured on 30 s runs: the NROO's E never above 811 (Cases 1-3),
+#: kf-wave near the surface up to 4.8e9, where 1,000 sweeps (up to 110 ms) left the QP
+#: unsolved.  The default runs never reach it, so their commands are unchanged.
+HILDRETH_COND_MAX = 1e6
+
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,8 @@ class MpcNmol(ControllerBase):
         self._rI = config.r * np.eye(config.Nu)
         self.reference = bool(reference)
         self._last = None
+        self._left_out = 0.0
+        self.last_cons = None    # the reduced constraints of the last full-path step
         # fast path (issue 16): fixed parts of eq. (50)-(55), built once
         Np, Nu, p = config.Np, config.Nu, self._C.shape[0]
         self._p = p
@@ -147,16 +155,50 @@ class MpcNmol(ControllerBase):
         return QPInstance(E, F, cons.M, cons.gamma, self.u_prev), cons, pred, free
 
     def _solve(self, qp: QPInstance, cons) -> QPResult:
+        """The full QP (eq. 57-58) by Hildreth (eq. 64-69), the paper's solver.  A QP it cannot
+        decide (E too ill-conditioned for its sweeps, ``HILDRETH_COND_MAX``, or no convergence
+        within ``hildreth_max_iter``) is solved by DAQP, exactly; status ``optimal-daqp`` then,
+        and the box fallback only if DAQP finds no solution either."""
         cfg = self.config
         if cfg.qp_solver == "daqp":
             return solve_exact(qp.E, qp.F, qp.M, qp.gamma)
-        res = hildreth(qp.E, qp.F, qp.M, qp.gamma, self.lam_full[cons.index],
-                       cfg.hildreth_max_iter, cfg.hildreth_tol, polish=cfg.hildreth_polish)
         lam = self.lam_full
+        if _cond(qp.E) <= HILDRETH_COND_MAX:
+            res = hildreth(qp.E, qp.F, qp.M, qp.gamma, lam[cons.index],
+                           cfg.hildreth_max_iter, cfg.hildreth_tol, polish=cfg.hildreth_polish)
+        else:
+            res = None
         lam[:] = 0.0
-        if res.converged:              # multipliers of an infeasible QP grow without bound: no warm start
+        if res is not None and res.converged:
             lam[cons.index] = res.lam
-        return res
+            return res
+        # multipliers of an unsolved QP are no warm start (an infeasible one's grow without bound)
+        if not cfg.exact_fallback:
+            return res if res is not None else hildreth(qp.E, qp.F, qp.M, qp.gamma, None,
+                                                        cfg.hildreth_max_iter, cfg.hildreth_tol,
+                                                        polish=cfg.hildreth_polish)
+        sweeps = 0 if res is None else res.iterations
+        ex = solve_exact(qp.E, qp.F, qp.M, qp.gamma, scaled=True)
+        if ex.converged and ex.max_violation <= FEAS_TOL:
+            return QPResult(ex.u, ex.lam, sweeps + ex.iterations, True, ex.max_violation, ex.active,
+                            "optimal-daqp")
+        if ex.status == "infeasible":
+            # output rows each reachable but not together: left out as the unreachable ones
+            # are (ConstraintBuilder), the minimiser over the input/rate box, their violation
+            # at it reported
+            box = cons.index < self.cons.n_box
+            bx = solve_exact(qp.E, qp.F, qp.M[box], qp.gamma[box], scaled=True)
+            if bx.converged and bx.max_violation <= FEAS_TOL:
+                self._left_out = float(np.max(qp.M @ bx.u - qp.gamma, initial=0.0))
+                lam_b = np.zeros(len(cons.index))
+                lam_b[box] = bx.lam
+                return QPResult(bx.u, lam_b, sweeps + bx.iterations, True, bx.max_violation, bx.active,
+                                "optimal-daqp+infeasible-output-bounds")
+        if res is not None:
+            return res
+        # DAQP's answer violates its rows (it can call that "optimal" at this conditioning)
+        return QPResult(ex.u, ex.lam, ex.iterations, False, ex.max_violation, ex.active,
+                        "daqp-" + ("inaccurate" if ex.status == "optimal" else ex.status))
 
     def _box(self, u_prev: float):
         """(key, rows of M as pairs, M, index, gamma) of the input rows not implied by the rate
@@ -297,6 +339,13 @@ class MpcNmol(ControllerBase):
         det = e00 * e11 - e01 * e10
         if not (det > 0.0 and math.isfinite(det)):
             return None
+        # eigenvalues of the symmetric part: l_max / l_min > HILDRETH_COND_MAX -> the full path
+        # (DAQP); l_min l_max = det of the symmetric part
+        h = 0.5 * (e00 + e11)
+        off = 0.5 * (e01 + e10)
+        rt = math.sqrt(0.25 * (e00 - e11) ** 2 + off * off)
+        if not (h - rt > 0.0 and h + rt <= HILDRETH_COND_MAX * (h - rt)):
+            return None
         i00, i01, i10, i11 = e11 / det, -e01 / det, -e10 / det, e00 / det
         f0, f1 = F
         eta0 = -(i00 * f0 + i01 * f1)
@@ -339,16 +388,17 @@ class MpcNmol(ControllerBase):
                 return result(delta, it, True, active, viol, None,
                               (time.perf_counter_ns() - t0) / 1e3, status, np.asarray(du))
         qp, cons, _pred, _free = self.build_qp(x, ref)
-        self.last_qp = qp
+        self.last_qp, self.last_cons = qp, cons
         if not (np.all(np.isfinite(qp.E)) and np.all(np.isfinite(qp.F))
                 and np.all(np.isfinite(qp.M)) and np.all(np.isfinite(qp.gamma))):
             # overflow in the prediction (state far outside the model's range)
             return self._hold(t0, "nonfinite-qp")
+        self._left_out = 0.0     # the violation of output rows _solve had to leave out
         try:
             res = self._solve(qp, cons)
         except np.linalg.LinAlgError:
             return self._hold(t0, "singular-qp")
-        return self._finish(x, res, cons.unreachable, t0)
+        return self._finish(x, res, max(cons.unreachable, self._left_out), t0)
 
     def _finish(self, x, res: QPResult, unreachable: float, t0: int) -> StepResult:
         du = res.u
@@ -366,3 +416,9 @@ class MpcNmol(ControllerBase):
                           active_constraints=res.active,
                           max_violation=max(res.max_violation, unreachable), fallback=fallback,
                           solve_time_us=(time.perf_counter_ns() - t0) / 1e3, status=status, du=du)
+
+
+def _cond(E: np.ndarray) -> float:
+    """Condition number of the symmetric positive definite E (inf if it is not)."""
+    ev = np.linalg.eigvalsh(0.5 * (E + E.T))
+    return float(ev[-1] / ev[0]) if ev[0] > 0.0 else math.inf

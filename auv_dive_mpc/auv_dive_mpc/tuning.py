@@ -50,6 +50,9 @@ class MpcConfig:
     hildreth_max_iter, hildreth_tol   iteration cap and relative stopping tolerance
     hildreth_polish  solve eq. (62)-(63) on the active set Hildreth has found and
                  accept it when it satisfies KKT (same minimiser, fewer sweeps)
+    exact_fallback  a QP Hildreth cannot decide (E's condition number above
+                 mpc.HILDRETH_COND_MAX, or no convergence in hildreth_max_iter) is
+                 solved by DAQP; False: the input/rate box fallback, as the paper
     """
 
     Np: int = 30
@@ -75,6 +78,7 @@ class MpcConfig:
     hildreth_max_iter: int = 500
     hildreth_tol: float = 1e-10
     hildreth_polish: bool = False
+    exact_fallback: bool = True
 
     def __post_init__(self):
         for name in ("Np", "Nu", "move_block", "hildreth_max_iter"):
@@ -105,7 +109,7 @@ class MpcConfig:
         if self.qp_solver not in QP_SOLVERS:
             raise BadInput(f"qp_solver must be one of {', '.join(QP_SOLVERS)}, got {self.qp_solver!r}")
         for name in ("disturbance_ff", "hildreth_polish", "offset_free", "disturbance_forecast",
-                     "fin_estimate"):
+                     "fin_estimate", "exact_fallback"):
             if not isinstance(getattr(self, name), bool):
                 raise BadInput(f"{name} must be true or false, got {getattr(self, name)!r}")
 

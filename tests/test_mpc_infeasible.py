@@ -1,0 +1,131 @@
+"""QPs Hildreth cannot decide: unreachable output rows, ill-conditioned E, no convergence.
+
+Found on kf-wave near the surface (Case 2, 20 s): 70 of 2,000 steps had an
+infeasible QP (HiGHS on the same rows agreed) or an E with condition number up
+to 4.8e9; Hildreth ran its whole budget (up to 110 ms a step) and the box
+fallback clipped an unconverged iterate.  Now: rows no move can satisfy are left
+out and reported (ConstraintBuilder), an ill-conditioned or unconverged QP is
+solved by DAQP, and output rows that conflict with each other are left out
+together.  A QP Hildreth solves is untouched (the default system's commands are
+the goldens' and the bench's).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from auv_dive_msgs_py.model import get_model
+from auv_dive_mpc import FEAS_TOL, make_controller
+from auv_dive_mpc.constraints import ConstraintBuilder
+from auv_dive_mpc.hildreth import solve_exact
+
+
+def _builder():
+    # Np 4, Nu 2, du_max 0.01, pitch bounds +-0.1 (output 1)
+    return ConstraintBuilder(4, 2, 0.01, -0.5, 0.5, [(1, -0.1, 0.1)])
+
+
+def _theta(rng):
+    T = np.zeros((8, 2))
+    T[1::2] = rng.uniform(0.5, 2.0, (4, 2))      # pitch rows, all reachable in direction
+    return T
+
+
+def test_an_unreachable_row_is_left_out_with_its_least_violation():
+    rng = np.random.default_rng(3)
+    T = _theta(rng)
+    b = _builder()
+    free = np.zeros(8)
+    free[1::2] = [0.0, 0.095, 0.095, 0.0]       # rows 1, 2 near the upper bound: kept
+    ok = b.build(T, free, 0.0)
+    assert ok.unreachable == 0.0
+    free2 = free.copy()
+    reach3 = np.abs(T[7]).sum() * 0.01
+    free2[7] = 0.1 + reach3 + 0.05              # pitch(k+4) above the bound by more than any move
+    bad = b.build(T, free2, 0.0)
+    assert bad.unreachable == pytest.approx(0.05, rel=1e-12)
+    # the same rows as the feasible QP: the unreachable one is the only difference
+    assert np.array_equal(bad.index, ok.index) and np.array_equal(bad.M, ok.M)
+    # a row just inside the reach stays
+    free2[7] = 0.1 + reach3 - 1e-3
+    edge = b.build(T, free2, 0.0)
+    assert edge.unreachable == 0.0 and len(edge.index) == len(ok.index) + 1
+
+
+def test_feasible_qps_keep_exactly_the_documented_rows():
+    """No row is left out of a QP some move satisfies (the reduction is exact)."""
+    rng = np.random.default_rng(4)
+    b = _builder()
+    for _ in range(300):
+        T = _theta(rng) * rng.choice([-1.0, 1.0], (8, 1))
+        free = rng.uniform(-0.12, 0.12, 8)
+        c = b.build(T, free, rng.uniform(-0.4, 0.4))
+        M, g = b.full(T, free, 0.0)
+        reach = np.abs(M).sum(axis=1) * 0.01
+        if np.all(g >= -reach - FEAS_TOL):
+            assert c.unreachable == 0.0
+
+
+def _ill_conditioned_qp():
+    # E with condition number 1.7e8 and a large F, as kf-wave produced near the surface
+    E = np.array([[4.8e3, 2.0e5], [2.0e5, 8.0e11]])
+    F = np.array([-2.0e12, 2.0e10])
+    d = 0.0087
+    M = np.vstack([-np.eye(2), np.eye(2)])
+    g = np.full(4, d)
+    return E, F, M, g
+
+
+def test_ill_conditioned_qp_never_yields_a_violating_command():
+    """E with condition number 1.7e8 skips Hildreth (HILDRETH_COND_MAX) and goes to DAQP.
+    DAQP, scaled or not, answers this one "optimal" with a rate row violated by 0.016
+    (cvxpy/Clarabel: u = [du_max, -du_max]); the controller must not take that answer as a
+    solution: it is reported unconverged, so the step takes the box fallback."""
+    cp = pytest.importorskip("cvxpy")
+    from auv_dive_mpc.constraints import Constraints
+    from auv_dive_mpc.mpc import HILDRETH_COND_MAX, QPInstance, _cond
+
+    E, F, M, g = _ill_conditioned_qp()
+    assert _cond(E) > HILDRETH_COND_MAX
+    u = cp.Variable(2)
+    cp.Problem(cp.Minimize(0.5 * cp.quad_form(u, E, assume_PSD=True) + F @ u), [M @ u <= g]).solve(
+        solver=cp.CLARABEL)
+    ctrl = make_controller("mpc-nmol", get_model("paper"), "paper")
+    cons = Constraints(M, g, np.arange(4, 8), ctrl.cons.n_full, 0.0)     # the four rate rows
+    res = ctrl._solve(QPInstance(E, F, M, g, 0.0), cons)
+    if res.converged:
+        assert res.max_violation <= FEAS_TOL and np.max(np.abs(res.u - u.value)) <= 1e-6 * 0.0087
+    else:
+        assert res.status != "optimal" and res.max_violation > FEAS_TOL
+
+
+def test_unconverged_hildreth_steps_are_daqp_minimisers():
+    """hildreth_max_iter 2: every step Hildreth leaves unsolved is DAQP's exact minimiser
+    (exact_fallback, the default), never the box clip of an iterate."""
+    m = get_model("paper")
+    ctrl = make_controller("mpc-nmol", m, "paper", hildreth_max_iter=2)
+    x = np.zeros(4)
+    seen = 0
+    for _ in range(200):
+        r = ctrl.step(x, np.array([5.0, 0.0]))
+        assert r.fallback is None and r.converged
+        if r.status.startswith("optimal-daqp"):
+            seen += 1
+            qp = ctrl.last_qp
+            ex = solve_exact(qp.E, qp.F, qp.M, qp.gamma, scaled=True)
+            assert np.max(np.abs(r.du - ex.u)) <= 1e-12 * max(1.0, np.max(np.abs(ex.u)))
+        x = m.step(x, r.delta)
+    assert seen > 0
+
+
+@pytest.mark.slow
+def test_kf_wave_near_the_surface_has_no_stalled_steps():
+    """Case 2 with kf-wave, 10 s from z = 0: every step's command is a QP minimiser (no box
+    fallback), and no step runs Hildreth's whole budget and then the box clip."""
+    from auv_dive_msgs_py.scenario import Scenario
+    from auv_dive_sim.runner import simulate
+
+    sc = Scenario(case=2, observer="kf-wave", duration=10.0)
+    log = simulate(sc)
+    assert log.fallback == [], log.fallback[:5]
+    assert np.all(log.converged)
