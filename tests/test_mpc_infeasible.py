@@ -129,3 +129,25 @@ def test_kf_wave_near_the_surface_has_no_stalled_steps():
     log = simulate(sc)
     assert log.fallback == [], log.fallback[:5]
     assert np.all(log.converged)
+
+
+def test_no_solution_agrees_with_highs():
+    """The pair enumeration of _no_solution against scipy's HiGHS LP on random 2-D sets."""
+    from scipy.optimize import linprog
+
+    from auv_dive_mpc.mpc import _no_solution
+
+    rng = np.random.default_rng(5)
+    box = np.vstack([-np.eye(2), np.eye(2)])
+    n_inf = 0
+    for _ in range(400):
+        k = rng.integers(1, 12)
+        M = np.vstack([box, rng.normal(size=(k, 2))])
+        g = np.concatenate([np.full(4, 0.01), rng.normal(-0.005, 0.01, k)])
+        lp = linprog(np.zeros(2), A_ub=M, b_ub=g, bounds=[(None, None)] * 2, method="highs")
+        if lp.status == 2:
+            n_inf += 1
+            assert _no_solution(M, g)
+        else:
+            assert lp.status == 0 and not _no_solution(M, g)
+    assert 20 < n_inf < 380

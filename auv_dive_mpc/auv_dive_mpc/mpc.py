@@ -73,6 +73,8 @@ class MpcNmol(ControllerBase):
         self.reference = bool(reference)
         self._last = None
         self._left_out = 0.0
+        if config.exact_fallback and config.qp_solver == "hildreth":
+            import daqp  # noqa: F401  (0.2 s at first import: at start-up, not in a step)
         self.last_cons = None    # the reduced constraints of the last full-path step
         # fast path (issue 16): fixed parts of eq. (50)-(55), built once
         Np, Nu, p = config.Np, config.Nu, self._C.shape[0]
@@ -155,14 +157,25 @@ class MpcNmol(ControllerBase):
         return QPInstance(E, F, cons.M, cons.gamma, self.u_prev), cons, pred, free
 
     def _solve(self, qp: QPInstance, cons) -> QPResult:
-        """The full QP (eq. 57-58) by Hildreth (eq. 64-69), the paper's solver.  A QP it cannot
-        decide (E too ill-conditioned for its sweeps, ``HILDRETH_COND_MAX``, or no convergence
-        within ``hildreth_max_iter``) is solved by DAQP, exactly; status ``optimal-daqp`` then,
-        and the box fallback only if DAQP finds no solution either."""
+        """The full QP (eq. 57-58) by Hildreth (eq. 64-69), the paper's solver, with
+        ``exact_fallback``: a QP with output rows is first asked of DAQP whether it has a
+        solution (none, confirmed by an LP: Hildreth would spend its whole budget on it; the
+        output rows are left out together, ``_box_only``); a QP Hildreth cannot decide (E's
+        condition number above ``HILDRETH_COND_MAX``, or no convergence within
+        ``hildreth_max_iter``) is solved by DAQP (status ``optimal-daqp``); the box fallback
+        only if that fails too.  A QP Hildreth solves is Hildreth's."""
         cfg = self.config
         if cfg.qp_solver == "daqp":
             return solve_exact(qp.E, qp.F, qp.M, qp.gamma)
         lam = self.lam_full
+        ex = None
+        if cfg.exact_fallback and cons.index.size and cons.index[-1] >= self.cons.n_box:
+            ex = solve_exact(qp.E, qp.F, qp.M, qp.gamma, scaled=True)
+            if ex.status == "infeasible" and _no_solution(qp.M, qp.gamma):
+                lam[:] = 0.0
+                out = self._box_only(qp, cons, 0)
+                if out is not None:
+                    return out
         if _cond(qp.E) <= HILDRETH_COND_MAX:
             res = hildreth(qp.E, qp.F, qp.M, qp.gamma, lam[cons.index],
                            cfg.hildreth_max_iter, cfg.hildreth_tol, polish=cfg.hildreth_polish)
@@ -178,27 +191,34 @@ class MpcNmol(ControllerBase):
                                                         cfg.hildreth_max_iter, cfg.hildreth_tol,
                                                         polish=cfg.hildreth_polish)
         sweeps = 0 if res is None else res.iterations
-        ex = solve_exact(qp.E, qp.F, qp.M, qp.gamma, scaled=True)
+        if ex is None:
+            ex = solve_exact(qp.E, qp.F, qp.M, qp.gamma, scaled=True)
         if ex.converged and ex.max_violation <= FEAS_TOL:
             return QPResult(ex.u, ex.lam, sweeps + ex.iterations, True, ex.max_violation, ex.active,
                             "optimal-daqp")
-        if ex.status == "infeasible":
-            # output rows each reachable but not together: left out as the unreachable ones
-            # are (ConstraintBuilder), the minimiser over the input/rate box, their violation
-            # at it reported
-            box = cons.index < self.cons.n_box
-            bx = solve_exact(qp.E, qp.F, qp.M[box], qp.gamma[box], scaled=True)
-            if bx.converged and bx.max_violation <= FEAS_TOL:
-                self._left_out = float(np.max(qp.M @ bx.u - qp.gamma, initial=0.0))
-                lam_b = np.zeros(len(cons.index))
-                lam_b[box] = bx.lam
-                return QPResult(bx.u, lam_b, sweeps + bx.iterations, True, bx.max_violation, bx.active,
-                                "optimal-daqp+infeasible-output-bounds")
+        if ex.status == "infeasible" and _no_solution(qp.M, qp.gamma):
+            out = self._box_only(qp, cons, sweeps)
+            if out is not None:
+                return out
         if res is not None:
             return res
         # DAQP's answer violates its rows (it can call that "optimal" at this conditioning)
         return QPResult(ex.u, ex.lam, ex.iterations, False, ex.max_violation, ex.active,
                         "daqp-" + ("inaccurate" if ex.status == "optimal" else ex.status))
+
+    def _box_only(self, qp: QPInstance, cons, sweeps: int) -> QPResult | None:
+        """Output rows each some move satisfies but not together: left out together, as the
+        unreachable ones are (ConstraintBuilder); the minimiser over the input/rate box by
+        DAQP, the output rows' violation at it reported (``_left_out``).  None if DAQP fails."""
+        box = cons.index < self.cons.n_box
+        bx = solve_exact(qp.E, qp.F, qp.M[box], qp.gamma[box], scaled=True)
+        if not (bx.converged and bx.max_violation <= FEAS_TOL):
+            return None
+        self._left_out = float(np.max(qp.M @ bx.u - qp.gamma, initial=0.0))
+        lam_b = np.zeros(len(cons.index))
+        lam_b[box] = bx.lam
+        return QPResult(bx.u, lam_b, sweeps + bx.iterations, True, bx.max_violation, bx.active,
+                        "optimal-daqp+infeasible-output-bounds")
 
     def _box(self, u_prev: float):
         """(key, rows of M as pairs, M, index, gamma) of the input rows not implied by the rate
@@ -422,3 +442,30 @@ def _cond(E: np.ndarray) -> float:
     """Condition number of the symmetric positive definite E (inf if it is not)."""
     ev = np.linalg.eigvalsh(0.5 * (E + E.T))
     return float(ev[-1] / ev[0]) if ev[0] > 0.0 else math.inf
+
+
+def _no_solution(M: np.ndarray, gamma: np.ndarray, tol: float = FEAS_TOL) -> bool:
+    """True when no u satisfies M u <= gamma + tol (to confirm DAQP's "infeasible").
+
+    Two variables (Nu = 2, the default) with the rate rows present: the set is a bounded
+    polygon, nonempty iff some intersection of two rows' lines satisfies every row, so the
+    pairs are enumerated (exact, a few tens of us).  Otherwise an LP (HiGHS)."""
+    m, n = M.shape
+    if n == 2 and m >= 2:
+        i, j = np.triu_indices(m, 1)
+        a, b, c, d = M[i, 0], M[i, 1], M[j, 0], M[j, 1]
+        det = a * d - b * c
+        ok = np.abs(det) > 1e-300
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p0 = (gamma[i] * d - b * gamma[j]) / det
+            p1 = (a * gamma[j] - c * gamma[i]) / det
+        P = np.stack([p0[ok], p1[ok]])                     # (2, pairs)
+        if P.size == 0:
+            return True
+        slack = M @ P - gamma[:, None]                      # (rows, pairs)
+        scale = 1.0 + np.abs(gamma)[:, None]
+        return not bool(np.any(np.all(slack <= tol * scale, axis=0)))
+    from scipy.optimize import linprog
+
+    r = linprog(np.zeros(n), A_ub=M, b_ub=gamma, bounds=[(None, None)] * n, method="highs")
+    return r.status == 2
