@@ -76,13 +76,13 @@ def _ill_conditioned_qp():
     return E, F, M, g
 
 
-def test_ill_conditioned_qp_never_yields_a_violating_command():
-    """E with condition number 1.7e8 skips Hildreth (HILDRETH_COND_MAX) and goes to DAQP.
-    DAQP, scaled or not, answers this one "optimal" with a rate row violated by 0.016
-    (cvxpy/Clarabel: u = [du_max, -du_max]); the controller must not take that answer as a
-    solution: it is reported unconverged, so the step takes the box fallback."""
+def test_ill_conditioned_qp_is_solved_exactly():
+    """E with condition number 1.7e8 skips Hildreth (HILDRETH_COND_MAX).  DAQP, scaled or
+    not, answers this one "optimal" with a rate row violated by 0.016; the KKT enumeration
+    (solve_qp2) gives cvxpy/Clarabel's u = [du_max, -du_max], and so does the controller."""
     cp = pytest.importorskip("cvxpy")
     from auv_dive_mpc.constraints import Constraints
+    from auv_dive_mpc.hildreth import solve_qp2
     from auv_dive_mpc.mpc import HILDRETH_COND_MAX, QPInstance, _cond
 
     E, F, M, g = _ill_conditioned_qp()
@@ -90,17 +90,52 @@ def test_ill_conditioned_qp_never_yields_a_violating_command():
     u = cp.Variable(2)
     cp.Problem(cp.Minimize(0.5 * cp.quad_form(u, E, assume_PSD=True) + F @ u), [M @ u <= g]).solve(
         solver=cp.CLARABEL)
+    bad = solve_exact(E, F, M, g, scaled=True)
+    assert bad.max_violation > 0.01                     # why DAQP is not the fallback for Nu = 2
+    q = solve_qp2(E, F, M, g)
+    assert q.converged and np.max(np.abs(q.u - u.value)) <= 1e-6 * 0.0087
     ctrl = make_controller("mpc-nmol", get_model("paper"), "paper")
     cons = Constraints(M, g, np.arange(4, 8), ctrl.cons.n_full, 0.0)     # the four rate rows
     res = ctrl._solve(QPInstance(E, F, M, g, 0.0), cons)
-    if res.converged:
-        assert res.max_violation <= FEAS_TOL and np.max(np.abs(res.u - u.value)) <= 1e-6 * 0.0087
-    else:
-        assert res.status != "optimal" and res.max_violation > FEAS_TOL
+    assert res.converged and res.status == "optimal-exact" and np.array_equal(res.u, q.u)
 
 
-def test_unconverged_hildreth_steps_are_daqp_minimisers():
-    """hildreth_max_iter 2: every step Hildreth leaves unsolved is DAQP's exact minimiser
+def test_solve_qp2_agrees_with_clarabel():
+    """The KKT enumeration against cvxpy/Clarabel on random 2-variable QPs: a rate box plus
+    up to 12 rows, E with condition numbers 1 to 1e8; the same verdict and minimiser."""
+    cp = pytest.importorskip("cvxpy")
+    from auv_dive_mpc.hildreth import solve_qp2
+
+    rng = np.random.default_rng(6)
+    box = np.vstack([-np.eye(2), np.eye(2)])
+    n_opt = n_inf = 0
+    for _ in range(150):
+        Q, _ = np.linalg.qr(rng.normal(size=(2, 2)))
+        E = Q @ np.diag([1.0, 10.0 ** rng.uniform(0, 8)]) @ Q.T
+        F = rng.normal(size=2) * 10.0 ** rng.uniform(-1, 3)
+        k = rng.integers(0, 12)
+        M = np.vstack([box, rng.normal(size=(k, 2))])
+        g = np.concatenate([np.full(4, 1.0), rng.normal(0.2, 0.5, k)])
+        u = cp.Variable(2)
+        prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(u, E, assume_PSD=True) + F @ u), [M @ u <= g])
+        prob.solve(solver=cp.CLARABEL)
+        q = solve_qp2(E, F, M, g)
+        if prob.status == "infeasible":
+            n_inf += 1
+            assert not q.converged and q.status == "infeasible"
+        else:
+            assert prob.status == "optimal"
+            n_opt += 1
+            assert q.converged and q.max_violation <= 1e-8
+            J = lambda x: 0.5 * x @ E @ x + F @ x
+            # same cost to the solver's accuracy (the minimiser itself is ill-determined along
+            # E's weak direction when the condition number is 1e8)
+            assert J(q.u) <= J(u.value) + 1e-7 * (1.0 + abs(J(u.value)))
+    assert n_opt > 50 and n_inf > 5
+
+
+def test_unconverged_hildreth_steps_are_exact_minimisers():
+    """hildreth_max_iter 2: every step Hildreth leaves unsolved is the exact minimiser
     (exact_fallback, the default), never the box clip of an iterate."""
     m = get_model("paper")
     ctrl = make_controller("mpc-nmol", m, "paper", hildreth_max_iter=2)
@@ -109,10 +144,11 @@ def test_unconverged_hildreth_steps_are_daqp_minimisers():
     for _ in range(200):
         r = ctrl.step(x, np.array([5.0, 0.0]))
         assert r.fallback is None and r.converged
-        if r.status.startswith("optimal-daqp"):
+        if r.status.startswith("optimal-exact"):
             seen += 1
             qp = ctrl.last_qp
-            ex = solve_exact(qp.E, qp.F, qp.M, qp.gamma, scaled=True)
+            from auv_dive_mpc.hildreth import solve_qp2
+            ex = solve_qp2(qp.E, qp.F, qp.M, qp.gamma)
             assert np.max(np.abs(r.du - ex.u)) <= 1e-12 * max(1.0, np.max(np.abs(ex.u)))
         x = m.step(x, r.delta)
     assert seen > 0

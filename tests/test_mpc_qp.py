@@ -9,7 +9,7 @@ from auv_dive_msgs_py.errors import BadInput
 from auv_dive_msgs_py.model import get_model
 from auv_dive_mpc import TUNINGS, MpcConfig, make_controller
 from auv_dive_mpc.constraints import ConstraintBuilder
-from auv_dive_mpc.hildreth import hildreth, solve_exact
+from auv_dive_mpc.hildreth import hildreth, solve_exact, solve_qp2
 from auv_dive_mpc.linearise import linearise, linearise_fast
 from auv_dive_mpc.prediction import prediction_matrices, simulate_linear
 
@@ -181,7 +181,7 @@ def test_infeasible_output_bounds_fallback_never_nan():
             if "infeasible-output-bounds" in r.status:   # the kept output rows conflict: box rows only
                 rows = cons.index < ctrl.cons.n_box
                 n_box_only += 1
-            ex = solve_exact(qp.E, qp.F, qp.M[rows], qp.gamma[rows], scaled=True)
+            ex = solve_qp2(qp.E, qp.F, qp.M[rows], qp.gamma[rows])
             assert ex.converged and np.max(np.abs(r.du - ex.u)) <= 1e-9 * max(1.0, np.max(np.abs(ex.u)))
             x = m.step(x, r.delta)
     assert n_box_only > 0      # both branches: rows left out one by one, and all together

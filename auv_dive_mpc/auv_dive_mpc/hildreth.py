@@ -251,6 +251,54 @@ def solve_exact(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
                     bool(ok), viol, int(np.count_nonzero(np.abs(lam) > 0)), status)
 
 
+def solve_qp2(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
+              tol: float = 1e-9) -> QPResult:
+    """min 1/2 u'Eu + F'u s.t. M u <= gamma for two variables (Nu = 2), exactly, by its KKT
+    candidates: the unconstrained minimiser, the minimiser on each row's line and each
+    pair's vertex; the feasible one (within tol (1 + |gamma|)) of least cost.  No iteration,
+    so no conditioning stalls it (Hildreth and DAQP both failed on an E of condition 1e9,
+    tests/test_mpc_infeasible.py).  Status "infeasible" when no candidate is feasible: the
+    set is then empty (a nonempty bounded polygon has a vertex; an unbounded one contains
+    the minimiser on a line or the unconstrained one)."""
+    E = 0.5 * (E + E.T)
+    F = np.asarray(F, float)
+    m = M.shape[0]
+    cands = []
+    det = E[0, 0] * E[1, 1] - E[0, 1] * E[1, 0]
+    if det > 0.0:
+        cands.append(np.array([[-(E[1, 1] * F[0] - E[0, 1] * F[1]) / det,
+                                -(E[0, 0] * F[1] - E[1, 0] * F[0]) / det]]))
+    if m:
+        a0, a1 = M[:, 0], M[:, 1]
+        aa = a0 * a0 + a1 * a1
+        ok = aa > 0.0
+        p0 = np.stack([a0 * gamma, a1 * gamma], axis=1)[ok] / aa[ok, None]   # a point of a'u = g
+        v = np.stack([-a1, a0], axis=1)[ok]                                  # along the line
+        vEv = np.einsum("ij,jk,ik->i", v, E, v)
+        good = vEv > 0.0
+        sline = -np.einsum("ij,ij->i", v, p0 @ E + F) / np.where(good, vEv, 1.0)
+        cands.append((p0 + sline[:, None] * v)[good])
+        if m >= 2:
+            i, j = np.triu_indices(m, 1)
+            d = a0[i] * a1[j] - a1[i] * a0[j]
+            nz = d != 0.0
+            i, j, d = i[nz], j[nz], d[nz]
+            cands.append(np.stack([(gamma[i] * a1[j] - a1[i] * gamma[j]) / d,
+                                   (a0[i] * gamma[j] - a0[j] * gamma[i]) / d], axis=1))
+    U = np.concatenate(cands, axis=0) if cands else np.zeros((0, 2))
+    U = U[np.all(np.isfinite(U), axis=1)]
+    if m and U.size:
+        feas = np.all(U @ M.T - gamma <= tol * (1.0 + np.abs(gamma)), axis=1)
+        U = U[feas]
+    if U.shape[0] == 0:
+        return QPResult(np.zeros(2), np.zeros(m), 0, False, math.inf, 0, "infeasible")
+    J = 0.5 * np.einsum("ij,jk,ik->i", U, E, U) + U @ F
+    u = U[int(np.argmin(J))]
+    viol = _violation(M, gamma, u) if m else 0.0
+    active = int(np.count_nonzero(np.abs(M @ u - gamma) <= tol * (1.0 + np.abs(gamma)))) if m else 0
+    return QPResult(u, np.zeros(m), 0, True, viol, active, "optimal")
+
+
 def hildreth2(Einv: tuple, eta: tuple, M: list, gamma: list, lam0: list, max_iter: int,
               tol: float, polish: bool, polish_feas_tol: float = 1e-10):
     """``hildreth`` for two decision variables and a few rows, in Python floats (the MPC

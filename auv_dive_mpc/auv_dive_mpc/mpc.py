@@ -26,7 +26,7 @@ import numpy as np
 from .base import FEAS_TOL, ControllerBase, StepResult, result
 from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
 
-from .hildreth import QPResult, _positive, hildreth, hildreth2, solve_exact
+from .hildreth import QPResult, _positive, hildreth, hildreth2, solve_exact, solve_qp2
 from .linearise import linearise_fast
 from .prediction import BandPrediction, prediction_matrices
 from .tuning import MpcConfig
@@ -34,8 +34,8 @@ from .tuning import MpcConfig
 #: Slack of Hildreth's unconstrained check, step (d) (hildreth's default feas_tol).
 _UNC_TOL = 1e-12
 
-#: Condition number of E above which Hildreth's dual sweeps stall: such a step goes to DAQP
-#: (exact) without them.  Measured on 30 s runs: the NROO's E never above 811 (Cases 1-3),
+#: Condition number of E above which Hildreth's dual sweeps stall: such a step goes to the
+#: exact solve (``_exact``) without them.  Measured on 30 s runs: the NROO's E never above 811 (Cases 1-3),
 #: kf-wave near the surface up to 4.8e9, where 1,000 sweeps (up to 110 ms) left the QP
 #: unsolved.  The default runs never reach it, so their commands are unchanged.
 HILDRETH_COND_MAX = 1e6
@@ -158,19 +158,19 @@ class MpcNmol(ControllerBase):
 
     def _solve(self, qp: QPInstance, cons) -> QPResult:
         """The full QP (eq. 57-58) by Hildreth (eq. 64-69), the paper's solver, with
-        ``exact_fallback``: a QP with output rows is first asked of DAQP whether it has a
-        solution (none, confirmed by an LP: Hildreth would spend its whole budget on it; the
-        output rows are left out together, ``_box_only``); a QP Hildreth cannot decide (E's
-        condition number above ``HILDRETH_COND_MAX``, or no convergence within
-        ``hildreth_max_iter``) is solved by DAQP (status ``optimal-daqp``); the box fallback
-        only if that fails too.  A QP Hildreth solves is Hildreth's."""
+        ``exact_fallback``: a QP with output rows is first solved exactly (``_exact``) to learn
+        whether it has a solution (none, confirmed by ``_no_solution``: Hildreth would spend its
+        whole budget on it; the output rows are left out together, ``_box_only``); a QP
+        Hildreth cannot decide (E's condition number above ``HILDRETH_COND_MAX``, or no
+        convergence within ``hildreth_max_iter``) takes the exact answer (status
+        ``optimal-exact``); the box fallback only if that fails too.  A QP Hildreth solves is Hildreth's."""
         cfg = self.config
         if cfg.qp_solver == "daqp":
             return solve_exact(qp.E, qp.F, qp.M, qp.gamma)
         lam = self.lam_full
         ex = None
         if cfg.exact_fallback and cons.index.size and cons.index[-1] >= self.cons.n_box:
-            ex = solve_exact(qp.E, qp.F, qp.M, qp.gamma, scaled=True)
+            ex = self._exact(qp.E, qp.F, qp.M, qp.gamma)
             if ex.status == "infeasible" and _no_solution(qp.M, qp.gamma):
                 lam[:] = 0.0
                 out = self._box_only(qp, cons, 0)
@@ -192,33 +192,40 @@ class MpcNmol(ControllerBase):
                                                         polish=cfg.hildreth_polish)
         sweeps = 0 if res is None else res.iterations
         if ex is None:
-            ex = solve_exact(qp.E, qp.F, qp.M, qp.gamma, scaled=True)
+            ex = self._exact(qp.E, qp.F, qp.M, qp.gamma)
         if ex.converged and ex.max_violation <= FEAS_TOL:
             return QPResult(ex.u, ex.lam, sweeps + ex.iterations, True, ex.max_violation, ex.active,
-                            "optimal-daqp")
+                            "optimal-exact")
         if ex.status == "infeasible" and _no_solution(qp.M, qp.gamma):
             out = self._box_only(qp, cons, sweeps)
             if out is not None:
                 return out
         if res is not None:
             return res
-        # DAQP's answer violates its rows (it can call that "optimal" at this conditioning)
+        # the exact answer violates its rows (DAQP can call that "optimal" at bad conditioning)
         return QPResult(ex.u, ex.lam, ex.iterations, False, ex.max_violation, ex.active,
-                        "daqp-" + ("inaccurate" if ex.status == "optimal" else ex.status))
+                        "exact-" + ("inaccurate" if ex.status == "optimal" else ex.status))
+
+    def _exact(self, E, F, M, gamma) -> QPResult:
+        """The exact solve of the fallbacks: the KKT candidates for Nu = 2 (``solve_qp2``, no
+        iteration), DAQP Jacobi-scaled otherwise."""
+        if E.shape[0] == 2:
+            return solve_qp2(E, F, M, gamma)
+        return solve_exact(E, F, M, gamma, scaled=True)
 
     def _box_only(self, qp: QPInstance, cons, sweeps: int) -> QPResult | None:
         """Output rows each some move satisfies but not together: left out together, as the
-        unreachable ones are (ConstraintBuilder); the minimiser over the input/rate box by
-        DAQP, the output rows' violation at it reported (``_left_out``).  None if DAQP fails."""
+        unreachable ones are (ConstraintBuilder); the exact minimiser over the input/rate box,
+        the output rows' violation at it reported (``_left_out``).  None if that fails."""
         box = cons.index < self.cons.n_box
-        bx = solve_exact(qp.E, qp.F, qp.M[box], qp.gamma[box], scaled=True)
+        bx = self._exact(qp.E, qp.F, qp.M[box], qp.gamma[box])
         if not (bx.converged and bx.max_violation <= FEAS_TOL):
             return None
         self._left_out = float(np.max(qp.M @ bx.u - qp.gamma, initial=0.0))
         lam_b = np.zeros(len(cons.index))
         lam_b[box] = bx.lam
         return QPResult(bx.u, lam_b, sweeps + bx.iterations, True, bx.max_violation, bx.active,
-                        "optimal-daqp+infeasible-output-bounds")
+                        "optimal-exact+infeasible-output-bounds")
 
     def _box(self, u_prev: float):
         """(key, rows of M as pairs, M, index, gamma) of the input rows not implied by the rate
@@ -360,7 +367,7 @@ class MpcNmol(ControllerBase):
         if not (det > 0.0 and math.isfinite(det)):
             return None
         # eigenvalues of the symmetric part: l_max / l_min > HILDRETH_COND_MAX -> the full path
-        # (DAQP); l_min l_max = det of the symmetric part
+        # (the exact solve); l_min l_max = det of the symmetric part
         h = 0.5 * (e00 + e11)
         off = 0.5 * (e01 + e10)
         rt = math.sqrt(0.25 * (e00 - e11) ** 2 + off * off)
@@ -445,7 +452,7 @@ def _cond(E: np.ndarray) -> float:
 
 
 def _no_solution(M: np.ndarray, gamma: np.ndarray, tol: float = FEAS_TOL) -> bool:
-    """True when no u satisfies M u <= gamma + tol (to confirm DAQP's "infeasible").
+    """True when no u satisfies M u <= gamma + tol (to confirm an "infeasible" verdict).
 
     Two variables (Nu = 2, the default) with the rate rows present: the set is a bounded
     polygon, nonempty iff some intersection of two rows' lines satisfies every row, so the
