@@ -35,9 +35,9 @@ from .tuning import MpcConfig
 _UNC_TOL = 1e-12
 
 #: Condition number of E above which Hildreth's dual sweeps stall: such a step goes to the
-#: exact solve (``_exact``) without them.  Measured on 30 s runs: the NROO's E never above 811 (Cases 1-3),
-#: kf-wave near the surface up to 4.8e9, where 1,000 sweeps (up to 110 ms) left the QP
-#: unsolved.  The default runs never reach it, so their commands are unchanged.
+#: exact solve (``_exact``) without them.  Measured on 30 s runs (seed 0): the NROO's E never
+#: above 811 (Cases 1-3), so the goldens and the bench are unchanged; kf-wave near the surface
+#: up to 4.8e9, where 1,000 sweeps (up to 110 ms) left the QP unsolved.
 HILDRETH_COND_MAX = 1e6
 
 
