@@ -446,7 +446,14 @@ class MpcNmol(ControllerBase):
 
 
 def _cond(E: np.ndarray) -> float:
-    """Condition number of the symmetric positive definite E (inf if it is not)."""
+    """Condition number of the symmetric part of E (inf unless positive definite); 2 x 2 (Nu = 2)
+    in closed form, as in ``_solve_box2``: eigvalsh costs ~10 us a full-path step."""
+    if E.shape == (2, 2):
+        e00, e01, e10, e11 = float(E[0, 0]), float(E[0, 1]), float(E[1, 0]), float(E[1, 1])
+        h = 0.5 * (e00 + e11)
+        off = 0.5 * (e01 + e10)
+        rt = math.sqrt(0.25 * (e00 - e11) ** 2 + off * off)
+        return (h + rt) / (h - rt) if h - rt > 0.0 else math.inf
     ev = np.linalg.eigvalsh(0.5 * (E + E.T))
     return float(ev[-1] / ev[0]) if ev[0] > 0.0 else math.inf
 
