@@ -251,6 +251,23 @@ def solve_exact(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
                     bool(ok), viol, int(np.count_nonzero(np.abs(lam) > 0)), status)
 
 
+def pair_vertices(M: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """(pairs, 2): the intersection of the lines of every two rows of M u = gamma (two
+    variables; parallel pairs and non-finite points left out)."""
+    m = M.shape[0]
+    if m < 2:
+        return np.zeros((0, 2))
+    a0, a1 = M[:, 0], M[:, 1]
+    i, j = np.triu_indices(m, 1)
+    d = a0[i] * a1[j] - a1[i] * a0[j]
+    nz = d != 0.0
+    i, j, d = i[nz], j[nz], d[nz]
+    with np.errstate(over="ignore", invalid="ignore"):
+        P = np.stack([(gamma[i] * a1[j] - a1[i] * gamma[j]) / d,
+                      (a0[i] * gamma[j] - a0[j] * gamma[i]) / d], axis=1)
+    return P[np.all(np.isfinite(P), axis=1)]
+
+
 def solve_qp2(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
               tol: float = 1e-9) -> QPResult:
     """min 1/2 u'Eu + F'u s.t. M u <= gamma for two variables (Nu = 2), exactly, by its KKT
@@ -278,13 +295,7 @@ def solve_qp2(E: np.ndarray, F: np.ndarray, M: np.ndarray, gamma: np.ndarray,
         good = vEv > 0.0
         sline = -np.einsum("ij,ij->i", v, p0 @ E + F) / np.where(good, vEv, 1.0)
         cands.append((p0 + sline[:, None] * v)[good])
-        if m >= 2:
-            i, j = np.triu_indices(m, 1)
-            d = a0[i] * a1[j] - a1[i] * a0[j]
-            nz = d != 0.0
-            i, j, d = i[nz], j[nz], d[nz]
-            cands.append(np.stack([(gamma[i] * a1[j] - a1[i] * gamma[j]) / d,
-                                   (a0[i] * gamma[j] - a0[j] * gamma[i]) / d], axis=1))
+        cands.append(pair_vertices(M, gamma))
     U = np.concatenate(cands, axis=0) if cands else np.zeros((0, 2))
     U = U[np.all(np.isfinite(U), axis=1)]
     if m and U.size:

@@ -26,7 +26,7 @@ import numpy as np
 from .base import FEAS_TOL, ControllerBase, StepResult, result
 from auv_dive_msgs_py.model import g_jacobian_rows, g_rows
 
-from .hildreth import QPResult, _positive, hildreth, hildreth2, solve_exact, solve_qp2
+from .hildreth import QPResult, _positive, hildreth, hildreth2, pair_vertices, solve_exact, solve_qp2
 from .linearise import linearise_fast
 from .prediction import BandPrediction, prediction_matrices
 from .tuning import MpcConfig
@@ -39,6 +39,8 @@ _UNC_TOL = 1e-12
 #: above 811 (Cases 1-3), so the goldens and the bench are unchanged; kf-wave near the surface
 #: up to 4.8e9, where 1,000 sweeps (up to 110 ms) left the QP unsolved.
 HILDRETH_COND_MAX = 1e6
+#: Status suffix of a step whose output rows conflict with each other (``_box_only``).
+INFEASIBLE_OUTPUTS = "+infeasible-output-bounds"
 
 
 
@@ -72,7 +74,6 @@ class MpcNmol(ControllerBase):
         self._rI = config.r * np.eye(config.Nu)
         self.reference = bool(reference)
         self._last = None
-        self._left_out = 0.0
         if config.exact_fallback and config.qp_solver == "hildreth":
             import daqp  # noqa: F401  (0.2 s at first import: at start-up, not in a step)
         self.last_cons = None    # the reduced constraints of the last full-path step
@@ -216,16 +217,15 @@ class MpcNmol(ControllerBase):
     def _box_only(self, qp: QPInstance, cons, sweeps: int) -> QPResult | None:
         """Output rows each some move satisfies but not together: left out together, as the
         unreachable ones are (ConstraintBuilder); the exact minimiser over the input/rate box,
-        the output rows' violation at it reported (``_left_out``).  None if that fails."""
+        ``_step`` reports the output rows' violation at it.  None if that fails."""
         box = cons.index < self.cons.n_box
         bx = self._exact(qp.E, qp.F, qp.M[box], qp.gamma[box])
         if not (bx.converged and bx.max_violation <= FEAS_TOL):
             return None
-        self._left_out = float(np.max(qp.M @ bx.u - qp.gamma, initial=0.0))
         lam_b = np.zeros(len(cons.index))
         lam_b[box] = bx.lam
         return QPResult(bx.u, lam_b, sweeps + bx.iterations, True, bx.max_violation, bx.active,
-                        "optimal-exact+infeasible-output-bounds")
+                        "optimal-exact" + INFEASIBLE_OUTPUTS)
 
     def _box(self, u_prev: float):
         """(key, rows of M as pairs, M, index, gamma) of the input rows not implied by the rate
@@ -366,12 +366,7 @@ class MpcNmol(ControllerBase):
         det = e00 * e11 - e01 * e10
         if not (det > 0.0 and math.isfinite(det)):
             return None
-        # eigenvalues of the symmetric part: l_max / l_min > HILDRETH_COND_MAX -> the full path
-        # (the exact solve); l_min l_max = det of the symmetric part
-        h = 0.5 * (e00 + e11)
-        off = 0.5 * (e01 + e10)
-        rt = math.sqrt(0.25 * (e00 - e11) ** 2 + off * off)
-        if not (h - rt > 0.0 and h + rt <= HILDRETH_COND_MAX * (h - rt)):
+        if not _cond2(e00, e01, e10, e11) <= HILDRETH_COND_MAX:   # -> the full path (exact solve)
             return None
         i00, i01, i10, i11 = e11 / det, -e01 / det, -e10 / det, e00 / det
         f0, f1 = F
@@ -420,12 +415,14 @@ class MpcNmol(ControllerBase):
                 and np.all(np.isfinite(qp.M)) and np.all(np.isfinite(qp.gamma))):
             # overflow in the prediction (state far outside the model's range)
             return self._hold(t0, "nonfinite-qp")
-        self._left_out = 0.0     # the violation of output rows _solve had to leave out
         try:
             res = self._solve(qp, cons)
         except np.linalg.LinAlgError:
             return self._hold(t0, "singular-qp")
-        return self._finish(x, res, max(cons.unreachable, self._left_out), t0)
+        unreachable = cons.unreachable
+        if res.status.endswith(INFEASIBLE_OUTPUTS):     # output rows _solve left out (_box_only)
+            unreachable = max(unreachable, float(np.max(qp.M @ res.u - qp.gamma, initial=0.0)))
+        return self._finish(x, res, unreachable, t0)
 
     def _finish(self, x, res: QPResult, unreachable: float, t0: int) -> StepResult:
         du = res.u
@@ -445,15 +442,20 @@ class MpcNmol(ControllerBase):
                           solve_time_us=(time.perf_counter_ns() - t0) / 1e3, status=status, du=du)
 
 
+def _cond2(e00: float, e01: float, e10: float, e11: float) -> float:
+    """Condition number of the symmetric part of [[e00, e01], [e10, e11]] from its eigenvalues
+    in closed form (inf unless positive definite)."""
+    h = 0.5 * (e00 + e11)
+    off = 0.5 * (e01 + e10)
+    rt = math.sqrt(0.25 * (e00 - e11) ** 2 + off * off)
+    return (h + rt) / (h - rt) if h - rt > 0.0 else math.inf
+
+
 def _cond(E: np.ndarray) -> float:
     """Condition number of the symmetric part of E (inf unless positive definite); 2 x 2 (Nu = 2)
-    in closed form, as in ``_solve_box2``: eigvalsh costs ~10 us a full-path step."""
+    by ``_cond2``, as the fast path does: eigvalsh costs ~10 us a full-path step."""
     if E.shape == (2, 2):
-        e00, e01, e10, e11 = float(E[0, 0]), float(E[0, 1]), float(E[1, 0]), float(E[1, 1])
-        h = 0.5 * (e00 + e11)
-        off = 0.5 * (e01 + e10)
-        rt = math.sqrt(0.25 * (e00 - e11) ** 2 + off * off)
-        return (h + rt) / (h - rt) if h - rt > 0.0 else math.inf
+        return _cond2(float(E[0, 0]), float(E[0, 1]), float(E[1, 0]), float(E[1, 1]))
     ev = np.linalg.eigvalsh(0.5 * (E + E.T))
     return float(ev[-1] / ev[0]) if ev[0] > 0.0 else math.inf
 
@@ -466,14 +468,7 @@ def _no_solution(M: np.ndarray, gamma: np.ndarray, tol: float = FEAS_TOL) -> boo
     pairs are enumerated (exact, a few tens of us).  Otherwise an LP (HiGHS)."""
     m, n = M.shape
     if n == 2 and m >= 2:
-        i, j = np.triu_indices(m, 1)
-        a, b, c, d = M[i, 0], M[i, 1], M[j, 0], M[j, 1]
-        det = a * d - b * c
-        ok = np.abs(det) > 1e-300
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p0 = (gamma[i] * d - b * gamma[j]) / det
-            p1 = (a * gamma[j] - c * gamma[i]) / det
-        P = np.stack([p0[ok], p1[ok]])                     # (2, pairs)
+        P = pair_vertices(M, gamma).T                       # (2, pairs)
         if P.size == 0:
             return True
         slack = M @ P - gamma[:, None]                      # (rows, pairs)

@@ -51,8 +51,9 @@ class MpcConfig:
     hildreth_polish  solve eq. (62)-(63) on the active set Hildreth has found and
                  accept it when it satisfies KKT (same minimiser, fewer sweeps)
     exact_fallback  a QP Hildreth cannot decide (E's condition number above
-                 mpc.HILDRETH_COND_MAX, or no convergence in hildreth_max_iter) is
-                 solved by DAQP; False: the input/rate box fallback, as the paper
+                 mpc.HILDRETH_COND_MAX, no convergence in hildreth_max_iter, or no
+                 solution) is solved exactly (hildreth.solve_qp2 for Nu = 2, DAQP
+                 otherwise); False: the input/rate box fallback, as the paper
     """
 
     Np: int = 30

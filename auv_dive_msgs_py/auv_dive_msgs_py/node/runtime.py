@@ -132,10 +132,10 @@ def _teardown(node, rclpy) -> None:
     """The executor's shutdown, destroy_node() and rclpy's shutdown: best effort, as the
     process ends."""
     ex = getattr(node, 'ex', None)
-    for step in ((lambda: ex.shutdown(timeout_sec=0)) if ex is not None else None,
-                 node.destroy_node if node is not None else None, rclpy.try_shutdown):
-        if step is None:
-            continue
+    steps = [] if ex is None else [lambda: ex.shutdown(timeout_sec=0)]
+    if node is not None:
+        steps.append(node.destroy_node)
+    for step in steps + [rclpy.try_shutdown]:
         try:
             step()
         except Exception:  # pragma: no cover - best effort at exit
