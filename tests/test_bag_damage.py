@@ -176,8 +176,15 @@ def test_damaged_lz4_chunk_exit_2_not_an_internal_error(tmp_path, capsys):
     w.close()
     mcap = next(p for p in os.listdir(dst) if p.endswith(".mcap"))
     p = dst / mcap
+    from mcap.reader import make_reader
+
+    with open(p, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    # the middle of the second chunk's lz4 payload (a fixed offset moved with the bag's content)
+    ci = chunks[1]
+    at = ci.chunk_start_offset + ci.chunk_length // 2
     b = bytearray(p.read_bytes())
-    b[40000:40008] = bytes(x ^ 0xFF for x in b[40000:40008])
+    b[at:at + 8] = bytes(x ^ 0xFF for x in b[at:at + 8])
     p.write_bytes(bytes(b))
     from auv_dive_sim import cli
 

@@ -159,6 +159,25 @@ def test_augmented_nroo_bias_certified_by_lmi20(rw_m):
         assert cert["feasible"] and cert["lmi_max_eig"] < 0
 
 
+@pytest.mark.slow
+def test_sea_state_bias_gains_calm_certified_waves_stable():
+    """The bias intensities of the design sea (loadmodel.bias_rw_for, issue 24): the calm
+    gain (BIAS_RW_CALM) is certified by LMI (20) (measured max eigenvalue -1e-7); the wave
+    gain (BIAS_RW_WAVES) is stable but not certified (measured +3.9; docs/robustness.md)."""
+    from auv_dive_msgs_py.vehicle.loadmodel import BIAS_RW_CALM, BIAS_RW_WAVES
+    from auv_dive_observer.lmi import spectral_radius
+    from auv_dive_observer.nroo_aug import certify_augmented, reduced_gain
+
+    for rw, certified in ((BIAS_RW_CALM, True), (BIAS_RW_WAVES, False)):
+        aug = AugmentedModel(get_model("remus"), make_load_model(0.01, waves=False, bias=True,
+                                                                 bias_rw_z=rw[0], bias_rw_m=rw[1]))
+        G, P, part = reduced_gain(aug)
+        assert spectral_radius(part.A11 - G @ part.A21) < 1.0, rw
+        if certified:
+            cert = certify_augmented(aug, G)
+            assert cert["feasible"] and cert["lmi_max_eig"] < 0, (rw, cert)
+
+
 def test_augmented_nroo_wave_gain_is_stable():
     from auv_dive_observer.nroo_aug import reduced_gain
     from auv_dive_observer.lmi import spectral_radius

@@ -191,7 +191,14 @@ def test_fast_steps_solve_the_full_qp_clarabel():
                           [M[keep] @ u <= gamma[keep]])
         prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
         assert prob.status == "optimal"
-        assert np.max(np.abs(r.du - u.value)) <= 1e-7 * max(1.0, np.max(np.abs(u.value)))
+        # Clarabel's primal is an interior-point approximation: where the cost's linear term is
+        # large its u is 4e-7 from the minimiser at a worse cost (k = 145 of the calm dive with the
+        # calm bias, issue 24).  So: the fast move is feasible, its cost no worse than Clarabel's,
+        # and (E positive definite) within 1e-6 of Clarabel's u
+        cost = lambda v: 0.5 * v @ qp.E @ v + qp.F @ v          # noqa: E731
+        assert np.max(M[keep] @ r.du - gamma[keep]) <= 1e-9 * max(1.0, np.max(np.abs(gamma[keep])))
+        assert cost(r.du) <= cost(u.value) + 1e-12 * max(1.0, abs(cost(u.value)))
+        assert np.max(np.abs(r.du - u.value)) <= 1e-6 * max(1.0, np.max(np.abs(u.value)))
         n_active += r.active_constraints > 0
     assert n_active >= 10
 

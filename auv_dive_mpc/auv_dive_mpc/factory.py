@@ -10,7 +10,7 @@ from auv_dive_msgs_py.vehicle.model import get_model
 from .disturbance import StateBiasEstimator
 from .mpc import MpcNmol
 from .nmpc import Nmpc
-from .tuning import resolve_tuning
+from .tuning import for_sea, resolve_tuning
 
 __all__ = ['KINDS', 'make_controller', 'build_controller']
 
@@ -38,13 +38,16 @@ def make_controller(kind: str, model, tuning="default", **overrides):
 def build_controller(sc, **overrides):
     """(controller, StateBiasEstimator or None) of a scenario: the one builder of the
     in-process runner and mpc_node.  The scenario's offset-free, forecast and
-    fin-estimate choices override the tuning's (``--tuning paper`` defaults to none)."""
+    fin-estimate choices override the tuning's (``--tuning paper`` defaults to none); MPC-NMOL's
+    ``--tuning default`` follows the design sea (``tuning.for_sea``: the guidance in waves)."""
     model = get_model(sc.plant, sc.Ts)
     over = {}
+    tuning = sc.tuning
     if sc.controller == "mpc-nmol":
         over = {"offset_free": sc.offset_free_on, "disturbance_forecast": sc.forecast_on,
                 "fin_estimate": sc.fin_estimate_on}
-    ctrl = make_controller(sc.controller, model, tuning=sc.tuning, **{**over, **overrides})
+        tuning = for_sea(sc.tuning, sc.design_sea_calm)
+    ctrl = make_controller(sc.controller, model, tuning=tuning, **{**over, **overrides})
     load = load_model_for(sc)
     state_bias = None
     if load is not None and hasattr(ctrl, "attach_load_model"):

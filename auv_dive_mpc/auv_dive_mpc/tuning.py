@@ -180,11 +180,26 @@ DEFAULT = MpcConfig(Np=60, Nu=2, move_block=15, Tp=0.1, q_depth=0.1, q_pitch=1.0
 #: and the offset-free depth term unchanged.  Better under waves (Case 2 depth RMS after
 #: 30 s 0.244 m against 0.31 m over 100 seas, overshoot about halved), but it loses two
 #: calm rows the default meets (settling 33 s against 24.5 s; fin lift x 0.25 ends
-#: 0.085 m off at 60 s against the 0.05 m the default holds), so it is not the default:
-#: docs/controller_design.md.
+#: 0.085 m off at 60 s against the 0.05 m the default holds), so ``default`` is GUIDED in
+#: waves only (``for_sea``): docs/controller_design.md.
 GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT, "guided": GUIDED}
+
+
+def for_sea(tuning, calm: bool):
+    """The configuration the tuning ``tuning`` (a name or an MpcConfig) runs with in a design
+    sea that is ``calm`` or not (``Scenario.design_sea_calm``; issue 24).
+
+    ``"default"`` in waves is ``"guided"`` (``GUIDED``): the depth-rate guidance damps the
+    wave-driven depth rate (Case 2 seeds 0-99, with the wave bias of ``loadmodel.BIAS_RW_WAVES``:
+    depth RMS after 30 s 0.245 m, against 0.314 m for the earlier default without guidance and
+    bias 0.5 / 0.03), while in calm water it slowed the nominal dive's settling (33.4 s against 24.5 s) and left
+    Munk x0.25 0.10 m off at 60 s, so calm water keeps ``DEFAULT``.  Every other name (and an
+    MpcConfig) is the same in both.  docs/controller_design.md has the measurements."""
+    if isinstance(tuning, str) and tuning == "default" and not calm:
+        return "guided"
+    return tuning
 
 
 def resolve_tuning(tuning) -> MpcConfig:

@@ -198,6 +198,14 @@ class Scenario:
         return self.case in (2, 3)
 
     @property
+    def design_sea_calm(self) -> bool:
+        """The sea state the estimator and controller are designed for is calm: no waves in
+        this run (Case 1, or Hs = 0), as an operator would tell the vehicle.  The default
+        loop's bias speed and depth guidance follow it (issue 24: ``loadmodel.bias_rw_for``,
+        ``auv_dive_mpc.tuning.for_sea``)."""
+        return not (self.waves_on and self.Hs > 0)
+
+    @property
     def x0(self) -> list:
         """Initial true state [w, q, z, theta] (SI, rad)."""
         return [0.0, 0.0, float(self.z0), math.radians(self.theta0_deg)]

@@ -71,6 +71,17 @@ N_STRIPS = 20
 BIAS_RW_Z = 0.5     # N / sqrt(s)
 BIAS_RW_M = 0.03    # N m / sqrt(s); measured (docs/notes/offsetfree.md): 0.1 slowed the
                     # nominal dive's settling to 30.6 s (24.3 s without the bias), 0.03: 23.7 s
+#: The bias intensities of a scenario's observer follow its design sea state (issue 24,
+#: ``bias_rw_for``; docs/controller_design.md, Status).  Calm water (no wave to follow): fast,
+#: so that a buoyancy, fin or Munk error is taken up within the dive (Case 1, default loop:
+#: nominal settles in 24.6 s; the offset-free, Munk and buoyancy-and-fin rows all end within
+#: 0.05 m; with 0.5 / 0.03, five of the six Munk and corner rows did not).  Waves: slower than
+#: 0.5 / 0.03, so that the bias follows less of the sea below the wave band (the default loop
+#: in waves, seeds 0-99: Case 2 / 3 depth RMS after 30 s 0.245 / 0.231 m against 0.244 /
+#: 0.239 m, max |pitch| worst 48.8 against 59.5 deg, no sea > 1 m off after 40 s against 2;
+#: 0.1 / 0.005 gave 0.285 / 0.227 m: the dive's offsets are then taken up too late).
+BIAS_RW_CALM = (3.0, 1.0)
+BIAS_RW_WAVES = (0.2, 0.01)
 
 LOAD_NAMES = ("Z_wave", "M_wave")
 
@@ -348,7 +359,8 @@ def load_model_for(sc) -> LoadModel | None:
 
     Oscillators for the load observers (kf-wave, nroo-wave), designed for the
     scenario's sea parameters (Hs, beta: the design sea state, also in calm
-    water) at the reference depth; the bias when the scenario is offset-free.
+    water) at the reference depth; the bias when the scenario is offset-free,
+    with the intensities of its design sea (``bias_rw_for``).
     """
     from auv_dive_msgs_py.vehicle.model import get_model
     from auv_dive_msgs_py.scenario.scenario import LOAD_OBSERVERS
@@ -359,5 +371,12 @@ def load_model_for(sc) -> LoadModel | None:
         return None
     U = get_model(sc.plant, sc.Ts).U
     Hs = sc.Hs if sc.Hs > 0 else 0.88
+    rw_z, rw_m = bias_rw_for(sc)
     return make_load_model(sc.Ts, waves=waves, bias=bias, Hs=Hs, beta_deg=sc.beta_deg, U=U,
-                           depth=max(sc.z_ref, 0.0))
+                           depth=max(sc.z_ref, 0.0), bias_rw_z=rw_z, bias_rw_m=rw_m)
+
+
+def bias_rw_for(sc) -> tuple:
+    """(force, moment) random-walk intensities of the bias for scenario ``sc``: ``BIAS_RW_CALM``
+    when its design sea is calm (``Scenario.design_sea_calm``), else ``BIAS_RW_WAVES``."""
+    return BIAS_RW_CALM if sc.design_sea_calm else BIAS_RW_WAVES

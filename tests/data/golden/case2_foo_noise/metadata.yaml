@@ -5,7 +5,7 @@ rosbag2_bagfile_information:
     nanoseconds: 2990000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 2401
+  message_count: 2701
   topics_with_message_count:
     - topic_metadata:
         name: /clock
@@ -205,6 +205,28 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897
       message_count: 300
+    - topic_metadata:
+        name: /auv/disturbance_state
+        type: sensor_msgs/msg/JointState
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: keep_last
+            depth: 1000
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+      message_count: 300
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -215,6 +237,6 @@ rosbag2_bagfile_information:
         nanoseconds_since_epoch: 0
       duration:
         nanoseconds: 2990000000
-      message_count: 2401
+      message_count: 2701
   custom_data: ~
   ros_distro: jazzy
