@@ -163,7 +163,7 @@ def test_augmented_nroo_bias_certified_by_lmi20(rw_m):
 def test_sea_state_bias_gains_calm_certified_waves_stable():
     """The bias intensities of the design sea (loadmodel.bias_rw_for, issue 24): the calm
     gain (BIAS_RW_CALM) is certified by LMI (20) (measured max eigenvalue -1e-7); the wave
-    gain (BIAS_RW_WAVES) is stable but not certified (measured +3.9; docs/robustness.md)."""
+    gain (BIAS_RW_WAVES) is stable but not certified (measured +0.60; docs/robustness.md)."""
     from auv_dive_msgs_py.vehicle.loadmodel import BIAS_RW_CALM, BIAS_RW_WAVES
     from auv_dive_observer.lmi import spectral_radius
     from auv_dive_observer.nroo_aug import certify_augmented, reduced_gain

@@ -193,9 +193,10 @@ def for_sea(tuning, calm: bool):
 
     ``"default"`` in waves is ``"guided"`` (``GUIDED``): the depth-rate guidance damps the
     wave-driven depth rate (Case 2 seeds 0-99, with the wave bias of ``loadmodel.BIAS_RW_WAVES``:
-    depth RMS after 30 s 0.245 m, against 0.314 m for the earlier default without guidance and
-    bias 0.5 / 0.03), while in calm water it slowed the nominal dive's settling (33.4 s against 24.5 s) and left
-    Munk x0.25 0.10 m off at 60 s, so calm water keeps ``DEFAULT``.  Every other name (and an
+    depth RMS after 30 s 0.241 m, against 0.314 m for the earlier default without guidance and
+    bias 0.5 / 0.03), while in calm water (with the calm bias) it settles the nominal dive in
+    25.2 s against 24.6 s and leaves Munk x0.25 0.10 m off at 60 s against 0.043 m, so calm
+    water keeps ``DEFAULT``.  Every other name (and an
     MpcConfig) is the same in both.  docs/controller_design.md has the measurements."""
     if isinstance(tuning, str) and tuning == "default" and not calm:
         return "guided"

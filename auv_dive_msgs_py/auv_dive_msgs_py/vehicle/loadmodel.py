@@ -76,12 +76,12 @@ BIAS_RW_M = 0.03    # N m / sqrt(s); measured (docs/notes/offsetfree.md): 0.1 sl
 #: so that a buoyancy, fin or Munk error is taken up within the dive (Case 1, default loop:
 #: nominal settles in 24.6 s; the offset-free, Munk and buoyancy-and-fin rows all end within
 #: 0.05 m; with 0.5 / 0.03, five of the six Munk and corner rows did not).  Waves: slower than
-#: 0.5 / 0.03, so that the bias follows less of the sea below the wave band (the default loop
-#: in waves, seeds 0-99: Case 2 / 3 depth RMS after 30 s 0.245 / 0.231 m against 0.244 /
-#: 0.239 m, max |pitch| worst 48.8 against 59.5 deg, no sea > 1 m off after 40 s against 2;
-#: 0.1 / 0.005 gave 0.285 / 0.227 m: the dive's offsets are then taken up too late).
+#: 0.5 / 0.03, so that the bias follows less of the sea below the wave band.  The default loop
+#: in waves, seeds 0-99, Case 2 / 3 depth RMS after 30 s: 0.3 / 0.02 0.241 / 0.233 m, no sea
+#: > 1 m off after 40 s; 0.5 / 0.03 0.244 / 0.239 m and 2 seas; 0.2 / 0.01 0.245 / 0.231 m but
+#: +9 N with fin x0.5 in waves (Case 2 seeds 0-9) 0.72 m against 0.45 m with 0.3 / 0.02.
 BIAS_RW_CALM = (3.0, 1.0)
-BIAS_RW_WAVES = (0.2, 0.01)
+BIAS_RW_WAVES = (0.3, 0.02)
 
 LOAD_NAMES = ("Z_wave", "M_wave")
 
