@@ -55,6 +55,7 @@ import numpy as np
 
 from auv_dive_msgs_py.interface.contract import (DIAG_ERROR, DIAG_OK, DIAG_WARN, UNOBSERVED_VARIANCE,
                                        Diagnostic, controller_diag_values, seconds_from_ns)
+from auv_dive_msgs_py.interface.provenance import PENDING_MAX_WAIT_S
 from auv_dive_msgs_py.scenario.errors import BadInput
 from auv_dive_msgs_py.scenario.ranges import check_reference
 from auv_dive_msgs_py.scenario.envelope import state_problem
@@ -81,11 +82,18 @@ def is_uncorrected(z_variance: float) -> bool:
     return z_variance >= 0.5 * UNOBSERVED_VARIANCE
 
 
+#: Wall seconds a restarted node waits for the sim's 'held' command (module doc).  Longer than
+#: the time ``provenance.Pending`` may hold the sim's status while the graph does not yet list
+#: its publisher: with 2 s, a restart under load started from 0 instead of the held command
+#: (tests/test_faults.py, 1 run in 3 here).
+JOIN_WAIT_S = PENDING_MAX_WAIT_S + 1.0
+
+
 class MpcSession:
     """Protocol of the MPC node around a controller (``make_controller``)."""
 
     def __init__(self, ctrl, ref, Ts_ns: int, *, max_coast_ns: int = 250_000_000,
-                 join_wait: bool = False, t_start: float = 0.0, join_wait_s: float = 2.0,
+                 join_wait: bool = False, t_start: float = 0.0, join_wait_s: float = JOIN_WAIT_S,
                  reference_at=None, load_names=None, state_bias=None):
         self.ctrl = ctrl
         self.ref = np.asarray(ref, float)

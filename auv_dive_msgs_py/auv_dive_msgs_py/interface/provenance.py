@@ -43,6 +43,8 @@ from .contract import TOPICS
 OWN, FOREIGN, PENDING = 'own', 'foreign', 'pending'
 #: How long a node waits for the graph to list a new publisher before calling it foreign (s).
 PROVENANCE_SETTLE_S = 0.25
+#: How long (s) ``Pending`` holds a message whose publisher the graph does not list yet.
+PENDING_MAX_WAIT_S = 5.0
 #: What rmw reports for a node whose name it has not learned yet.
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 
@@ -153,7 +155,7 @@ class Pending:
     ``flush`` decides the rest (FOREIGN if still unlisted), at close.
     """
 
-    def __init__(self, prov: Provenance, max_wait_s: float = 5.0,
+    def __init__(self, prov: Provenance, max_wait_s: float = PENDING_MAX_WAIT_S,
                  clock: Callable[[], float] = time.monotonic):
         self.prov, self.max_wait_s, self.clock = prov, max_wait_s, clock
         self.items: List[Tuple[float, str, bytes, object]] = []   # (arrived, topic, gid, item)
