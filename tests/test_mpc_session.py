@@ -163,10 +163,10 @@ def test_uncorrected_marker():
 def test_join_wait_outlasts_the_provenance_hold():
     """A restarted node's wait for the sim's 'held' must outlast Pending's hold of that status
     (issue 25's provenance): with 2 s against 5 s, a restart under load started from 0."""
-    from auv_dive_msgs_py.interface.provenance import PENDING_MAX_WAIT_S, Pending
+    from auv_dive_msgs_py.interface.provenance import PENDING_MAX_WAIT_S, Pending, Provenance
     from auv_dive_mpc.session import JOIN_WAIT_S
 
     assert JOIN_WAIT_S > PENDING_MAX_WAIT_S
-    assert Pending.__init__.__defaults__[0] == PENDING_MAX_WAIT_S
+    assert Pending(Provenance(lambda topic: [])).max_wait_s == PENDING_MAX_WAIT_S
     s = session(join_wait=True, t_start=100.0)
     assert s.on_estimate(t(500), x_at(5), False, now=100.0 + PENDING_MAX_WAIT_S) == []   # still waiting

@@ -1,9 +1,9 @@
 """The default loop follows the design sea state (issue 24; docs/controller_design.md, Status):
 calm water gets a fast offset-free bias and no depth guidance, waves a slow bias and the guided
-tuning.  Quick tests pin the wiring; the slow ones assert the calm model-error floors measured
-(the issue's rows: within 0.3 m after 40 s and 0.05 m at 60 s) and a held-out wave floor.
+tuning.  Quick tests pin the wiring; the slow ones assert the calm floors measured (the issue's
+rows: within 0.3 m after 40 s and 0.05 m at 60 s; the nominal dive).  The default in waves is
+the guided tuning, whose held-out wave floor is tests/test_trust.py's.
 """
-import numpy as np
 import pytest
 
 from auv_dive_msgs_py.scenario.scenario import Scenario
@@ -51,12 +51,12 @@ def test_paper_tuning_and_nmpc_keep_their_configuration_in_waves():
     assert not nmpc.config.guidance_on
 
 
-def _late_errors(**kw):
+def _calm_metrics(**kw) -> dict:
+    """metrics.json of a 60 s calm run of the default loop (the scorecard's own numbers)."""
     from auv_dive_sim import simulate
+    from auv_dive_sim.metrics import compute_metrics
 
-    log = simulate(Scenario(case=1, **kw))
-    e = log.x[:, 2] - 5.0
-    return float(np.max(np.abs(e[log.t >= 40.0]))), float(abs(e[-1]))
+    return compute_metrics(simulate(Scenario(case=1, **kw)))
 
 
 #: Calm model-error rows of issue 24 with the default loop: (max |z - 5| after 40 s, |z(60) - 5|)
@@ -76,17 +76,14 @@ CALM_ROWS = {
 @pytest.mark.parametrize("row", list(CALM_ROWS))
 def test_calm_model_error_rows_held_by_the_default(row):
     kw, after40, at60 = CALM_ROWS[row]
-    late, final = _late_errors(**kw)
+    d = _calm_metrics(**kw)["depth"]
+    late, final = d["max_abs_after_40s_m"], abs(d["final_error_m"])
     assert late <= 0.3, f"{row}: {late:.3f} m after 40 s (measured {after40})"
     assert final <= 0.05, f"{row}: {final:.3f} m at 60 s (measured {at60})"
 
 
 @pytest.mark.slow
 def test_calm_nominal_dive_of_the_default():
-    from auv_dive_sim import simulate
-
-    log = simulate(Scenario(case=1))
-    e = log.x[:, 2] - 5.0
-    out = np.flatnonzero(np.abs(e) > 0.05)
-    assert log.t[out[-1] + 1] <= 25.0            # measured 24.6 s (target 25 s)
-    assert np.degrees(np.max(np.abs(log.delta))) <= 6.6   # measured 6.5 deg (target 3 deg: not met)
+    m = _calm_metrics()
+    assert m["depth"]["settling_time_s"] <= 25.0         # measured 24.6 s (target 25 s)
+    assert m["elevator"]["max_abs_deg"] <= 6.6           # measured 6.5 deg (target 3 deg: not met)

@@ -1,5 +1,5 @@
-"""Issue 24's candidate: the depth-rate guidance of the MPC (auv_dive_mpc/guidance.py,
-`--tuning guided`) and the floors it reaches (docs/controller_design.md).
+"""Issue 24: the depth-rate guidance of the MPC (auv_dive_mpc/guidance.py, `--tuning guided`,
+and the default in waves: tuning.for_sea) and the floors it reaches (docs/controller_design.md).
 
 The slow tests assert the floors measured, not the issue's targets (the gaps are in the doc).
 """

@@ -198,7 +198,7 @@ def for_sea(tuning, calm: bool):
     25.2 s against 24.6 s and leaves Munk x0.25 0.10 m off at 60 s against 0.043 m, so calm
     water keeps ``DEFAULT``.  Every other name (and an
     MpcConfig) is the same in both.  docs/controller_design.md has the measurements."""
-    if isinstance(tuning, str) and tuning == "default" and not calm:
+    if tuning == "default" and not calm:
         return "guided"
     return tuning
 
