@@ -2,7 +2,8 @@
 
 DIR layout::
 
-    sweep.json      the spec (vary, seeds, set) and its fingerprint: a resume must match it
+    sweep.json      the spec (vary, seeds, set), its fingerprint and the code stamp
+                    (codestamp.py): a resume must match both
     .sweep.lock     the running sweep's pid, under an flock (campaign.lock): one sweep at a time
     rows/<id>.json  one finished run each, written atomically as it finishes (the source of truth)
     results.csv     every row, by id (rewritten at the end, also after Ctrl-C)
@@ -14,12 +15,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 import tempfile
 
 from auv_dive_msgs_py.scenario.errors import BadInput
 from auv_dive_msgs_py.scenario.scenario import Scenario
 
-from . import engines, stats
+from . import codestamp, engines, stats
 from .lock import SweepLock
 from .spec import MAX_RUNS, SweepSpec
 from .table import Table, metric_columns
@@ -65,7 +67,7 @@ def prepare_dir(out: str, spec: SweepSpec, record: bool) -> dict:
     """Create DIR or check that it holds this sweep; returns sweep.json's content."""
     out = os.path.abspath(out)
     meta = {**spec.to_json(), "fingerprint": spec.fingerprint(), "runs": len(spec.run_kwargs()),
-            "record": bool(record)}
+            "record": bool(record), "code": codestamp.current()}
     path = os.path.join(out, "sweep.json")
     if os.path.exists(out) and not os.path.isdir(out):
         raise BadInput(f"output path {out} exists and is not a directory")
@@ -78,6 +80,9 @@ def prepare_dir(out: str, spec: SweepSpec, record: bool) -> dict:
         if old.get("fingerprint") != meta["fingerprint"]:
             raise BadInput(f"{out} holds a different sweep (other vary/seeds/set); use a new --out "
                            "or the same command to resume")
+        note = codestamp.check_resume(out, old, meta["code"], "sweep")
+        if note:
+            print(note, file=sys.stderr)
         return old
     if os.path.isdir(out) and os.listdir(out):
         raise BadInput(f"output directory {out} exists, is not empty and holds no sweep.json")

@@ -14,7 +14,8 @@ about 60x slower); the paired statistics use the seeds both controllers ran.
 DIR layout (resumable like a sweep: the same command on the same DIR runs only what
 is missing; error rows are retried)::
 
-    scorecard.json   the plan (controllers, seeds, rows) and its fingerprint
+    scorecard.json   the plan (controllers, seeds, rows), its fingerprint and the code
+                     stamp (codestamp.py): a resume must match both
     rows/<id>.json   one finished run each (the sweep's row format)
     scorecard.csv    every run, scorecard.md + summary.json, figures/*.png
 """
@@ -24,11 +25,12 @@ import hashlib
 import json
 import os
 import re
+import sys
 
 from auv_dive_msgs_py.scenario.errors import BadInput
 from auv_dive_msgs_py.scenario.scenario import Scenario
 
-from . import engines
+from . import codestamp, engines
 from .run import _write_json, load_rows, make_row
 from .scorecard_report import CALM_ROWS, ROWS, WAVE_ROWS, read_bound, write_report  # noqa: F401 - the rows, here too
 from .spec import parse_seeds
@@ -113,7 +115,7 @@ class Plan:
 
 
 def _prepare(out: str, plan: Plan) -> None:
-    meta = plan.to_json()
+    meta = {**plan.to_json(), "code": codestamp.current()}
     path = os.path.join(out, "scorecard.json")
     if os.path.exists(out) and not os.path.isdir(out):
         raise BadInput(f"output path {out} exists and is not a directory")
@@ -126,6 +128,9 @@ def _prepare(out: str, plan: Plan) -> None:
         if old.get("fingerprint") != meta["fingerprint"]:
             raise BadInput(f"{out} holds a different scorecard (other controllers/seeds); use a new --out "
                            "or the same command to resume")
+        note = codestamp.check_resume(out, old, meta["code"], "scorecard")
+        if note:
+            print(note, file=sys.stderr)
         return
     if os.path.isdir(out) and os.listdir(out):
         raise BadInput(f"output directory {out} exists, is not empty and holds no scorecard.json")
