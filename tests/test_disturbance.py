@@ -136,6 +136,39 @@ def test_kf_tracks_a_constant_force_on_the_design_model():
     assert abs(kf.xhat[0] - x[0]) < 1e-3
 
 
+def test_kf_surface_gate_forgets_the_loads_learnt_above_it():
+    """kf-wave's surface gate (issue 24): the load states are 0 the step the measured depth
+    passes SURFACE_GATE_M going down, and learnt again below it; above the gate (and at
+    depth) they are left to the filter."""
+    from auv_dive_observer.kf_wave import SURFACE_GATE_M, KfWave
+
+    base = get_model("remus")
+    kf = KfWave(base, make_load_model(0.01, waves=True, bias=True))
+    x = np.zeros(4)
+    b = np.array([-9.0, 0.5])          # the design model sinks past the gate
+    crossed, before = None, None
+    for k in range(3000):
+        y = x[2:].copy()
+        kf.update(y, 0.01)
+        if crossed is None:
+            if y[0] >= SURFACE_GATE_M:
+                crossed = k
+                assert np.all(kf.d == 0.0)          # forgotten at the crossing
+                assert np.any(before != 0.0)        # and only then: above the gate it learnt
+            else:
+                before = kf.d
+        x = base.step(x, 0.01, b)
+    assert crossed is not None and x[2] > SURFACE_GATE_M
+    assert np.allclose(kf.load_estimate(), b, rtol=0.05, atol=0.1), kf.load_estimate()   # learnt again
+    # a vehicle that stays below the gate keeps what it learns
+    kf2 = KfWave(base, make_load_model(0.01, waves=True, bias=True))
+    x = np.array([0.0, 0.0, 3.0, 0.0])
+    for k in range(200):
+        kf2.update(x[2:].copy(), 0.01)
+        x = base.step(x, 0.01, b)
+    assert np.all(kf2.d != 0.0)
+
+
 # --- augmented NROO ------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("rw_m", [0.1, None])

@@ -87,3 +87,15 @@ def test_calm_nominal_dive_of_the_default():
     m = _calm_metrics()
     assert m["depth"]["settling_time_s"] <= 25.0         # measured 24.6 s (target 25 s)
     assert m["elevator"]["max_abs_deg"] <= 6.6           # measured 6.5 deg (target 3 deg: not met)
+
+
+@pytest.mark.parametrize("kw, rw", [(dict(case=2), "waves_kf"), (dict(case=3), "waves_kf"), (dict(case=1), "calm"),
+                                    (dict(case=2, Hs=0.0), "calm")])
+def test_kf_wave_bias_is_faster_in_waves(kw, rw):
+    """kf-wave's oscillators carry the wave band: in waves its bias is BIAS_RW_WAVES_KF, faster
+    than the NROO's BIAS_RW_WAVES; in calm water both have BIAS_RW_CALM."""
+    from auv_dive_msgs_py.vehicle.loadmodel import BIAS_RW_WAVES_KF
+    sc = Scenario(observer="kf-wave", **kw)
+    want = BIAS_RW_WAVES_KF if rw == "waves_kf" else BIAS_RW_CALM
+    assert bias_rw_for(sc) == want and load_model_for(sc).bias_rw == want
+    assert all(k > w for k, w in zip(BIAS_RW_WAVES_KF, BIAS_RW_WAVES))

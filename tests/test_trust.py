@@ -127,3 +127,18 @@ def test_waves_held_out_seeds_floor():
 
 #: mean depth RMS after 30 s of --tuning guided on Case 2 seeds 1000-1002, measured (see the doc), + 5 %
 RMS_FLOOR_1000_1002 = 0.255      # measured 0.243 m (pre-issue-24 default ~0.31 m over 100 seas)
+
+
+@pytest.mark.slow
+def test_kf_wave_forecast_surface_gate_keeps_seed_23():
+    """kf-wave + forecast on Case 2 seed 23: before the surface gate (kf_wave.SURFACE_GATE_M)
+    its load estimate swung to +-500 N at the surface and left a +10 N bias that held the
+    vehicle 2 m too deep (depth RMS after 30 s 2.04 m, 2.85 m off after 40 s)."""
+    from auv_dive_msgs_py.scenario.scenario import Scenario
+    from auv_dive_sim.metrics import compute_metrics
+    from auv_dive_sim.runner import simulate
+
+    m = compute_metrics(simulate(Scenario(case=2, seed=23, duration=60, observer="kf-wave",
+                                          disturbance="forecast")))
+    assert m["depth"]["rms_after_30s_m"] < 0.35          # measured 0.27 m
+    assert m["depth"]["max_abs_after_40s_m"] < 1.0

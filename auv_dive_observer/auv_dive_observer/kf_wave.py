@@ -24,6 +24,17 @@ Stated covariances (per Ts = 10 ms step):
   noise of the scenario, floored at a depth-sensor and inclinometer resolution
   so that the noise-free case is not a dead-beat filter.
 Start (as E15): w = q = 0, d = 0, [z, theta] = y(0).
+
+Surface gate (issue 24): the design model is the submerged hull's, and at the surface
+(a hull half out of the water, the free surface's suction and broaching) the filter
+explains what that model misses with the load states: on Case 2 seed 23 its load
+estimate swung between -370 and +500 N in the first 4 s (the true wave load within
++-125 N) and left the bias at +10 N, which held the vehicle 2 m too deep from 30 to
+60 s.  The load states (oscillators and bias) are set to 0 each time the measured depth
+passes ``SURFACE_GATE_M`` going down: what was learnt at the surface, which helps the
+vehicle leave it (a heavy or weak-finned hull needs its bias there), is not carried
+below it.  Holding them at 0 while above the gate instead kept a vehicle with fin lift
+x 0.25 or -9 N with fin x 0.5 at the surface for the whole run (docs/controller_design.md).
 """
 from __future__ import annotations
 
@@ -41,6 +52,9 @@ SIGMA_Z_FLOOR = 1e-3
 SIGMA_THETA_FLOOR = math.radians(0.01)
 #: Process noise std per step on w, q, z, theta (module doc).
 Q_BASE_STD = (2e-4, 1e-4, 1e-5, 1e-5)
+#: The surface gate's depth, m (module doc): about three hull diameters (0.19 m) below the
+#: mean surface, below the 0.88 m design sea's troughs (amplitude 0.44 m).
+SURFACE_GATE_M = 1.0
 
 
 def process_covariance(aug: AugmentedModel) -> np.ndarray:
@@ -90,6 +104,7 @@ class KfWave(ObserverBase):
                 x0 = self.aug.join(x0, np.zeros(self.aug.nd))
         super().reset(x0)
         self._xa = np.zeros(self.aug.n)
+        self._z_prev = None          # the last measured depth (the surface gate)
 
     @property
     def xhat(self) -> np.ndarray:
@@ -118,6 +133,11 @@ class KfWave(ObserverBase):
             xa = self._predict(self._xa, u)
             if y is not None:
                 xa = xa + self.K @ (y - xa[-2:])
+                zp = self._z_prev
+                if zp is not None and zp < SURFACE_GATE_M <= y[0]:
+                    xa[aug.idd] = 0.0          # the surface gate (module doc)
+        if y is not None:
+            self._z_prev = float(y[0])
         if not float(xa @ xa) < DIVERGENCE_SQ:
             faults.append("diverged_reset")
             xa = np.zeros(aug.n)

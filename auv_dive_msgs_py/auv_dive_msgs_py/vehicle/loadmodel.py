@@ -82,6 +82,12 @@ BIAS_RW_M = 0.03    # N m / sqrt(s); measured (docs/notes/offsetfree.md): 0.1 sl
 #: +9 N with fin x0.5 in waves (Case 2 seeds 0-9) 0.72 m against 0.45 m with 0.3 / 0.02.
 BIAS_RW_CALM = (3.0, 1.0)
 BIAS_RW_WAVES = (0.3, 0.02)
+#: kf-wave in waves: its oscillators carry the wave band, so its bias need not be slow to
+#: keep out of it; faster, it takes up the model errors the oscillators would otherwise
+#: take (with kf-wave + forecast, Case 2 / 3, +9 N with fin x0.5, seeds 0-9: 0.34 / 0.33 m
+#: with 1.0 / 0.1 against 0.98 / 0.70 m with BIAS_RW_WAVES; nominal seeds 0-19 0.205 against
+#: 0.204 m in Case 2; 3 / 0.3: 0.210 / 0.209 m nominal; docs/controller_design.md).
+BIAS_RW_WAVES_KF = (1.0, 0.1)
 
 LOAD_NAMES = ("Z_wave", "M_wave")
 
@@ -378,5 +384,8 @@ def load_model_for(sc) -> LoadModel | None:
 
 def bias_rw_for(sc) -> tuple:
     """(force, moment) random-walk intensities of the bias for scenario ``sc``: ``BIAS_RW_CALM``
-    when its design sea is calm (``Scenario.design_sea_calm``), else ``BIAS_RW_WAVES``."""
-    return BIAS_RW_CALM if sc.design_sea_calm else BIAS_RW_WAVES
+    when its design sea is calm (``Scenario.design_sea_calm``), else ``BIAS_RW_WAVES_KF`` for
+    the kf-wave observer and ``BIAS_RW_WAVES`` for the others."""
+    if sc.design_sea_calm:
+        return BIAS_RW_CALM
+    return BIAS_RW_WAVES_KF if sc.observer == "kf-wave" else BIAS_RW_WAVES
