@@ -276,9 +276,11 @@ def test_step_result_fast_construction_equals_the_dataclass():
 
 @pytest.mark.parametrize("frac", [0.6, 0.9, 1.3])
 def test_fast_output_bound_decisions_equal_an_exact_check(frac):
-    # The fast path accepts the box-QP minimiser iff it satisfies every output row of eq. (55).
-    # Independent check on many states: the outputs at that minimiser from prediction_matrices
-    # (build_qp's prediction, not the banded solve), against the pitch bounds.
+    # The fast path accepts the box-QP minimiser when it satisfies every output row of eq. (55),
+    # or when the rows it violates are rows no move satisfies (the full path drops exactly
+    # those): then its command and status are the full path's.  Independent check on many
+    # states: the outputs at that minimiser from prediction_matrices (build_qp's prediction,
+    # not the banded solve), against the pitch bounds, and the full path (reference=True).
     xs = []
     rng = np.random.default_rng(11)
     for _ in range(400):
@@ -293,7 +295,7 @@ def test_fast_output_bound_decisions_equal_an_exact_check(frac):
         return got["sol"]
 
     c._solve_box2 = spy
-    n_acc = n_rej = 0
+    n_acc = n_rej = n_unreach = 0
     for x in xs:
         if abs(x[3]) > 0.9 * b:
             continue
@@ -311,7 +313,22 @@ def test_fast_output_bound_decisions_equal_an_exact_check(frac):
         margin = np.min(np.concatenate([b - theta, theta + b]))
         if abs(margin) < 1e-9:          # a tie at round-off: either decision is right
             continue
-        assert (out is not None) == (margin > 0), (x, u, margin)
-        n_acc += out is not None
-        n_rej += out is None
+        if margin > 0:
+            assert out is not None, (x, u, margin)
+            n_acc += 1
+            continue
+        if out is None:
+            n_rej += 1
+            continue
+        # accepted with violated rows: they must be unreachable, and the full path must agree
+        full = _default_ctrl(theta_min_rad=-b, theta_max_rad=b)
+        full.reference = True
+        full.reset(u)
+        r = full.step(x, ref)
+        # (the full path may reach the same minimiser by Hildreth or by its exact solve)
+        assert r.status.endswith("+unreachable-output-bound") and out[4].endswith("+unreachable-output-bound")
+        assert abs(out[0] - r.delta) <= TOL
+        assert out[3] == pytest.approx(r.max_violation, rel=1e-9, abs=1e-12)
+        n_unreach += 1
     assert n_acc > 20 and n_rej > 20
+    assert n_unreach > 20               # measured 72 / 80 / 92: the branch is exercised

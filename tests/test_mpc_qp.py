@@ -166,7 +166,7 @@ def test_e12_dependent_constraints_stop_at_cap():
 @pytest.mark.slow
 def test_infeasible_output_bounds_fallback_never_nan():
     m = get_model("paper")
-    n_box_only = 0
+    n_box_only = n_fast = 0
     for tuning in ("paper", "default"):
         ctrl = make_controller("mpc-nmol", m, tuning, theta_min_rad=-0.05, theta_max_rad=0.05)
         x = np.array([0.0, 0.3, 1.0, 0.8])          # pitch far above its bound, pitching up
@@ -178,14 +178,19 @@ def test_infeasible_output_bounds_fallback_never_nan():
             assert "unreachable-output-bound" in r.status and r.max_violation > 0.1, r
             assert r.fallback is None, r
             qp, cons = ctrl.last_qp, ctrl.last_cons
-            rows = np.ones(len(cons.index), bool)
-            if "infeasible-output-bounds" in r.status:   # the kept output rows conflict: box rows only
+            if cons is None:              # the fast path dropped the same rows: last_qp is box rows only
+                rows = np.ones(len(qp.gamma), bool)
+                n_fast += 1
+            elif "infeasible-output-bounds" in r.status:   # the kept output rows conflict: box rows only
                 rows = cons.index < ctrl.cons.n_box
                 n_box_only += 1
+            else:
+                rows = np.ones(len(cons.index), bool)
             ex = solve_qp2(qp.E, qp.F, qp.M[rows], qp.gamma[rows])
             assert ex.converged and np.max(np.abs(r.du - ex.u)) <= 1e-9 * max(1.0, np.max(np.abs(ex.u)))
             x = m.step(x, r.delta)
     assert n_box_only > 0      # both branches: rows left out one by one, and all together
+    assert n_fast > 0          # and the fast path's (unreachable rows only; measured 27 of 40 steps)
 
 
 def test_nonfinite_state_holds_previous_command():

@@ -141,3 +141,36 @@ class ConstraintBuilder:
             out[j] = d
             u += b * d
         return out
+
+
+def unreachable_only(XT: np.ndarray, t: list, lo: float, hi: float, du_max: float) -> float | None:
+    """The fast path's check (``MpcNmol._fast``): its box-QP minimiser gives one bounded
+    output the values ``t`` (y(k+1..k+Np)), some outside [lo, hi].  ``XT``: that output's
+    columns of the banded prediction (rows Theta_0, free response, Theta_1..).  When every
+    violated row is one no move in the rate box satisfies, ``ConstraintBuilder.build`` drops
+    exactly those rows and the rest hold at this minimiser, so it is the full path's
+    minimiser too: returns those rows' largest least-violation (the full path's
+    ``unreachable``).  None: a violated row some move satisfies (the full path decides).
+    Why: kf-wave + forecast's 6 s prediction crosses the printed +-90 deg pitch rows on a
+    few per cent of a wave run's steps, and the full path costs about 1.7 ms a step."""
+    free = XT[1].tolist()
+    T = [XT[0].tolist()] + [XT[j].tolist() for j in range(2, XT.shape[0])]
+    worst = 0.0
+    for i, y in enumerate(t):
+        if lo <= y <= hi:
+            continue
+        l1 = 0.0
+        for row in T:
+            l1 += abs(row[i])
+        g = (hi - free[i]) if y > hi else (free[i] - lo)
+        if l1 <= ZERO_ROW:
+            v = -g
+        else:
+            reach = l1 * du_max
+            if not g < -reach - FEAS_TOL:
+                return None
+            v = -(g + reach)
+        if not v > 0.0:
+            return None
+        worst = max(worst, v)
+    return worst

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import FEAS_TOL, ControllerBase, StepResult, result
+from .constraints import unreachable_only
 from auv_dive_msgs_py.vehicle.model import g_jacobian_rows, g_rows
 
 from .hildreth import QPResult, _positive, hildreth, hildreth2, pair_vertices, solve_exact, solve_qp2
@@ -347,19 +348,30 @@ class MpcNmol(ControllerBase):
         for j in range(1, Nu):
             w[1 + j] = du[j]
         np.dot(w, band.XT, out=self._x_all)                     # x(0..Np) at the minimiser
-        for y_o, lo, hi in self._fast_bounds:
+        unreachable = 0.0
+        nx_b = band.nx
+        for b, (y_o, lo, hi) in enumerate(self._fast_bounds):
             # y_o(k+1..k+Np); the extremes in Python (cheaper here than two numpy reductions; no
             # NaN to miss: a non-finite entry of XT makes Z, hence E or F, non-finite, as 0 * inf
             # and 0 * nan are nan, and that step returned above)
             t = y_o.tolist()
             if not (max(t) <= hi and min(t) >= lo):
-                return None
+                # rows no move satisfies are the full path's to drop: the same minimiser
+                cols = slice(nx_b + band.rows[self.output_bounds[b][0]], None, nx_b)
+                v = unreachable_only(band.XT[:, cols], t, lo, hi, self.du_max)
+                if v is None:
+                    return None
+                unreachable = max(unreachable, v)
+                self.last_cons = None          # this step's QP is last_qp, box rows only
         # lam_full = 0 but these rows (formed when read, see ControllerBase.lam_full)
         self._lam_rows = (key, idx, [0.0] * len(idx) if lam is None else lam)
         self._last = (E, F, M, gamma, up)
         delta = self._apply(du[0])
         self.u_prev = delta
         self.x_prev = xhat
+        if unreachable > FEAS_TOL:
+            status += "+unreachable-output-bound"
+            viol = max(viol, unreachable)
         return delta, it, active, viol, status, du
 
     def _solve_box2(self, E, F, M, gamma, lam0):
