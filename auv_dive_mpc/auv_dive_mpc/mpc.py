@@ -97,7 +97,9 @@ class MpcNmol(ControllerBase):
             # then per bounded output (the output's entries of that buffer, y_min, y_max)
             self._w = np.ones(Nu + 1)
             self._x_all = np.empty(band.n)
-            self._fast_bounds = [(self._x_all[nx + band.rows[o]::nx], ymin, ymax)
+            # (+ that output's columns of XT, for ``constraints.unreachable_only``)
+            self._fast_bounds = [(self._x_all[nx + band.rows[o]::nx], ymin, ymax,
+                                  slice(nx + band.rows[o], None, nx))
                                  for (o, ymin, ymax) in self.output_bounds]
         self._A2 = self._A[:2, :2].ravel().tolist()
         self._Gl = self._G.tolist()
@@ -349,15 +351,13 @@ class MpcNmol(ControllerBase):
             w[1 + j] = du[j]
         np.dot(w, band.XT, out=self._x_all)                     # x(0..Np) at the minimiser
         unreachable = 0.0
-        nx_b = band.nx
-        for b, (y_o, lo, hi) in enumerate(self._fast_bounds):
+        for y_o, lo, hi, cols in self._fast_bounds:
             # y_o(k+1..k+Np); the extremes in Python (cheaper here than two numpy reductions; no
             # NaN to miss: a non-finite entry of XT makes Z, hence E or F, non-finite, as 0 * inf
             # and 0 * nan are nan, and that step returned above)
             t = y_o.tolist()
             if not (max(t) <= hi and min(t) >= lo):
                 # rows no move satisfies are the full path's to drop: the same minimiser
-                cols = slice(nx_b + band.rows[self.output_bounds[b][0]], None, nx_b)
                 v = unreachable_only(band.XT[:, cols], t, lo, hi, self.du_max)
                 if v is None:
                     return None

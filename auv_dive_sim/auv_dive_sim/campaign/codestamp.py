@@ -2,13 +2,14 @@
 
 A resume runs only the missing rows; after a change to the model, an observer or a
 controller the kept rows would be of the old code and the new ones of the new, reported
-as one table.  ``code_stamp`` hashes the project's own packages as imported (every .py and
+as one table.  ``current`` hashes the project's own packages as imported (every .py and
 .json file under them: the stored gains are data the loop uses) and ``check_resume``
 refuses a directory made by other code.  A user's ``MODULE:FACTORY`` controller is not
 in the stamp (its module is outside the project).
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import os
@@ -20,8 +21,6 @@ __all__ = ["PACKAGES", "code_stamp", "current", "check_resume"]
 PACKAGES = ("auv_dive_msgs_py", "auv_dive_observer", "auv_dive_mpc", "auv_dive_sim")
 SUFFIXES = (".py", ".json")
 
-_cache: dict = {}
-
 
 def _files(root: str):
     for d, dirs, files in os.walk(root):
@@ -31,11 +30,9 @@ def _files(root: str):
                 yield os.path.join(d, f)
 
 
-def code_stamp(roots: dict | None = None) -> str:
-    """16 hex digits of sha256 over (package, relative path, content) of every file of
-    ``PACKAGES`` (``roots``: {name: directory}, for tests; default the imported packages)."""
-    if roots is None:
-        return current()
+def code_stamp(roots: dict) -> str:
+    """16 hex digits of sha256 over (package, relative path, content) of every file under
+    ``roots`` ({package name: directory})."""
     h = hashlib.sha256()
     for name in sorted(roots):
         root = roots[name]
@@ -47,11 +44,10 @@ def code_stamp(roots: dict | None = None) -> str:
     return h.hexdigest()[:16]
 
 
+@functools.cache
 def current() -> str:
-    """The stamp of the code running now (computed once per process)."""
-    if "stamp" not in _cache:
-        _cache["stamp"] = code_stamp({p: os.path.dirname(importlib.import_module(p).__file__) for p in PACKAGES})
-    return _cache["stamp"]
+    """The stamp of the code running now: ``PACKAGES`` as imported (computed once per process)."""
+    return code_stamp({p: os.path.dirname(importlib.import_module(p).__file__) for p in PACKAGES})
 
 
 def check_resume(out: str, old: dict, now: str, what: str) -> str | None:

@@ -65,10 +65,18 @@ def make_row(result: dict, kwargs: dict) -> dict:
 
 def prepare_dir(out: str, spec: SweepSpec, record: bool) -> dict:
     """Create DIR or check that it holds this sweep; returns sweep.json's content."""
-    out = os.path.abspath(out)
     meta = {**spec.to_json(), "fingerprint": spec.fingerprint(), "runs": len(spec.run_kwargs()),
             "record": bool(record), "code": codestamp.current()}
-    path = os.path.join(out, "sweep.json")
+    return open_campaign_dir(out, meta, "sweep.json", "sweep", "other vary/seeds/set")
+
+
+def open_campaign_dir(out: str, meta: dict, name: str, kind: str, other: str) -> dict:
+    """A campaign directory (a sweep's or a scorecard's): create ``out`` with ``rows/`` and
+    ``name`` holding ``meta``, or resume one whose ``name`` has the same fingerprint and code
+    stamp (codestamp.py); returns the directory's meta.  BadInput (one line) otherwise;
+    ``kind`` and ``other`` name the campaign and what differs in the messages."""
+    out = os.path.abspath(out)
+    path = os.path.join(out, name)
     if os.path.exists(out) and not os.path.isdir(out):
         raise BadInput(f"output path {out} exists and is not a directory")
     if os.path.isfile(path):
@@ -78,14 +86,14 @@ def prepare_dir(out: str, spec: SweepSpec, record: bool) -> dict:
         except (OSError, ValueError) as e:
             raise BadInput(f"{path} is unreadable ({e}); use a new --out") from None
         if old.get("fingerprint") != meta["fingerprint"]:
-            raise BadInput(f"{out} holds a different sweep (other vary/seeds/set); use a new --out "
+            raise BadInput(f"{out} holds a different {kind} ({other}); use a new --out "
                            "or the same command to resume")
-        note = codestamp.check_resume(out, old, meta["code"], "sweep")
+        note = codestamp.check_resume(out, old, meta["code"], kind)
         if note:
             print(note, file=sys.stderr)
         return old
     if os.path.isdir(out) and os.listdir(out):
-        raise BadInput(f"output directory {out} exists, is not empty and holds no sweep.json")
+        raise BadInput(f"output directory {out} exists, is not empty and holds no {name}")
     try:
         os.makedirs(os.path.join(out, "rows"), exist_ok=True)
     except OSError as e:

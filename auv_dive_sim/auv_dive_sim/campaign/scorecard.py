@@ -25,13 +25,12 @@ import hashlib
 import json
 import os
 import re
-import sys
 
 from auv_dive_msgs_py.scenario.errors import BadInput
 from auv_dive_msgs_py.scenario.scenario import Scenario
 
 from . import codestamp, engines
-from .run import _write_json, load_rows, make_row
+from .run import _write_json, load_rows, make_row, open_campaign_dir
 from .scorecard_report import CALM_ROWS, ROWS, WAVE_ROWS, read_bound, write_report  # noqa: F401 - the rows, here too
 from .spec import parse_seeds
 
@@ -115,30 +114,8 @@ class Plan:
 
 
 def _prepare(out: str, plan: Plan) -> None:
-    meta = {**plan.to_json(), "code": codestamp.current()}
-    path = os.path.join(out, "scorecard.json")
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise BadInput(f"output path {out} exists and is not a directory")
-    if os.path.isfile(path):
-        try:
-            with open(path) as f:
-                old = json.load(f)
-        except (OSError, ValueError) as e:
-            raise BadInput(f"{path} is unreadable ({e}); use a new --out") from None
-        if old.get("fingerprint") != meta["fingerprint"]:
-            raise BadInput(f"{out} holds a different scorecard (other controllers/seeds); use a new --out "
-                           "or the same command to resume")
-        note = codestamp.check_resume(out, old, meta["code"], "scorecard")
-        if note:
-            print(note, file=sys.stderr)
-        return
-    if os.path.isdir(out) and os.listdir(out):
-        raise BadInput(f"output directory {out} exists, is not empty and holds no scorecard.json")
-    try:
-        os.makedirs(os.path.join(out, "rows"), exist_ok=True)
-    except OSError as e:
-        raise BadInput(f"cannot create output directory {out}: {e.strerror or e}") from None
-    _write_json(path, meta)
+    open_campaign_dir(out, {**plan.to_json(), "code": codestamp.current()}, "scorecard.json", "scorecard",
+                      "other controllers/seeds")
 
 
 def run_scorecard(plan: Plan, out: str, *, workers: int | None = None, engine: str = "local",
