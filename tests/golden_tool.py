@@ -38,14 +38,15 @@ def golden_scenarios():
     return {
         # Case 1 (calm water) and Case 2 (sea state 3), default tuning, remus plant
         "case1_default": Scenario(case=1, duration=3.0),
+        # (the default loop in waves is kf-wave + its load forecast, issue 24)
         "case2_default": Scenario(case=2, duration=4.0),
         # the full-order observer, with seeded sensor noise (exercises the noise stream)
         "case2_foo_noise": Scenario(case=2, observer="foo", duration=3.0, seed=7,
                                     sigma_z=0.02, sigma_theta_deg=0.2),
         # the printed configuration exactly (Hildreth, printed G), paper plant
         "case1_paper_tuning": Scenario(case=1, tuning="paper", plant="paper", duration=3.0),
-        # issue 14: the wave-load Kalman filter and the MPC's load forecast
-        "case2_kfwave_forecast": Scenario(case=2, observer="kf-wave", disturbance="forecast", duration=3.0),
+        # the NROO loop in waves (the default before issue 24's kf-wave switch; --observer nroo)
+        "case2_nroo": Scenario(case=2, observer="nroo", duration=3.0),
         # issue 17: a 9 N buoyant plant under the offset-free default
         "case1_buoyancy9": Scenario(case=1, buoyancy_n=9.0, duration=3.0),
     }

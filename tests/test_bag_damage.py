@@ -64,7 +64,9 @@ def test_flipped_bytes_exit_2_and_the_readable_part_is_analysed(tmp_path, capsys
     bag = _flip(_copy(tmp_path), offset)
     rc, line = _report(bag, tmp_path / "rep", capsys)
     assert rc == 2
-    assert MCAP in line and "corrupt" in line and "fails its CRC" in line and f"of ~{total:,} messages" in line
+    # the chunk's CRC or its codec (zstd checks its own frames) catches the flipped bytes
+    assert MCAP in line and "corrupt" in line and f"of ~{total:,} messages" in line
+    assert "fails its CRC" in line or "does not decompress" in line, line
     m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     rec = m["recording"]
     # one 128 KiB chunk (~0.4-0.5 s of this bag) is lost, every other one read
@@ -118,6 +120,31 @@ def test_cut_file_exit_2_and_partial_metrics(tmp_path, capsys):
     # metadata.yaml is intact: it says how many there should have been
     assert m["recording"]["partial"] is True and m["recording"]["messages_expected"] == total
     assert 0.3 * duration < m["duration_s"] < 0.8 * duration
+
+
+@pytest.mark.parametrize("into_header", [1, 4, 8])
+def test_a_file_ending_inside_a_record_header_is_cut(tmp_path, into_header):
+    """Cut 1-8 bytes into a record's opcode and length (a full disk can stop there): the
+    library raises a struct error there, not EndOfFile; it is still a cut, not corruption."""
+    from mcap.stream_reader import StreamReader
+
+    from auv_dive_msgs_py import bag as B
+
+    bag = _copy(tmp_path)
+    p = bag / MCAP
+    with open(p, "rb") as f:               # the byte offsets where records start
+        starts, reader = [], StreamReader(f, emit_chunks=True)
+        for _ in reader.records:
+            starts.append(f.tell())
+            if len(starts) == 6:
+                break
+    os.truncate(p, starts[4] + into_header)
+    os.remove(bag / "metadata.yaml")
+    damage = []
+    got = list(B.read_bag(bag, damage=damage))
+    assert [d.kind for d in damage] == ["cut"], damage
+    assert damage[0].offset <= starts[4]
+    assert all(gold == mine for gold, mine in zip(B.read_bag(GOLDEN), got))
 
 
 def test_zero_length_file_exit_2(tmp_path, capsys):

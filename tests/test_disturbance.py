@@ -310,7 +310,8 @@ def test_offset_free_property_design_model():
 
 # --- scenario / CLI ---------------------------------------------------------------------
 @pytest.mark.parametrize("opts, needle", [
-    (dict(disturbance="forecast"), "needs an observer with a load estimate"),
+    (dict(disturbance="forecast", observer="nroo"), "needs an observer with a load estimate"),
+    (dict(disturbance="forecast", case=1), "needs an observer with a load estimate"),   # auto: nroo in calm
     (dict(disturbance="forecast", observer="foo"), "needs an observer with a load estimate"),
     (dict(buoyancy_n=31.0), "outside"),
     (dict(fin_scale=0.05), "outside"),
@@ -331,7 +332,7 @@ def test_cli_forecast_refusal_exits_2(tmp_path):
     import os
 
     r = subprocess.run([os.path.join(VENV_BIN, "auv-dive"), "simulate", "--disturbance", "forecast",
-                        "--duration", "0.1", "--out", str(tmp_path / "x")], capture_output=True, text=True)
+                        "--observer", "nroo", "--duration", "0.1", "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "load estimate" in r.stderr
     r = subprocess.run([os.path.join(VENV_BIN, "auv-dive"), "simulate", "--buoyancy-n", "99",

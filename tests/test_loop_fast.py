@@ -41,16 +41,16 @@ def test_transported_float_rejects_what_the_decoder_rejects():
             transported_float(v)
 
 
-def _recorded(duration=8.0):
+def _recorded(duration=8.0, observer="nroo"):
     from auv_dive_sim.runner import simulate
 
-    return simulate(Scenario(case=2, duration=duration))
+    return simulate(Scenario(case=2, observer=observer, duration=duration))
 
 
 def test_nroo_float_update_equals_the_numpy_reference():
     from auv_dive_observer import build_estimator as build_observer
 
-    sc = Scenario(case=2, duration=8.0)
+    sc = Scenario(case=2, observer="nroo", duration=8.0)
     log = _recorded()
     fast, ref = build_observer(sc), build_observer(sc)
     n_float = 0
@@ -78,7 +78,7 @@ def test_nroo_float_update_equals_the_numpy_reference():
 def test_nroo_float_update_hands_faults_to_the_reference(bad):
     from auv_dive_observer import build_estimator as build_observer
 
-    sc = Scenario(case=2, duration=1.0)
+    sc = Scenario(case=2, observer="nroo", duration=1.0)
     log = _recorded(1.0)
     fast, ref = build_observer(sc), build_observer(sc)
     for k in range(len(log.t)):
@@ -105,8 +105,8 @@ def test_mpc_warm_start_from_the_kept_rows_equals_the_full_multiplier_vector():
     commands and sweeps bit for bit."""
     from auv_dive_mpc import build_controller
 
-    sc = Scenario(case=2, duration=4.0)
-    log = _recorded(4.0)
+    sc = Scenario(case=2, duration=4.0)           # the default loop (kf-wave + forecast in waves)
+    log = _recorded(4.0, observer="auto")
     ref = np.array([sc.z_ref, np.deg2rad(sc.theta_ref_deg)])
     lazy, formed = build_controller(sc)[0], build_controller(sc)[0]
     warm = 0

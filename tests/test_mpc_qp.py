@@ -267,7 +267,7 @@ def test_default_iteration_cap_gives_the_same_commands_without_the_long_steps(mo
     from auv_dive_sim.runner import simulate
 
     assert DEFAULT.hildreth_max_iter == 30
-    sc = Scenario(case=2, seed=74, duration=4.0)
+    sc = Scenario(case=2, seed=74, duration=4.0, observer="nroo")     # the NROO loop measured
     capped = simulate(sc)
     orig = auv_dive_mpc.build_controller
     monkeypatch.setattr(auv_dive_mpc, "build_controller",

@@ -53,10 +53,12 @@ def _write_golden(dst, site):
     written = []
     try:
         for topic, _, lt, pt, data in read_bag(GOLDEN):
+            attempt = (topic, lt, data)
             w.write(topic, data, lt, pt)
-            written.append((topic, lt, data))
+            written.append(attempt)
     except OSError as e:
         err = e
+        written.append(attempt)       # the write that failed may have reached the file: a reader may find it
     else:
         err = None
     w.close()
@@ -72,7 +74,7 @@ def test_enospc_breaks_the_writer_and_recovery_keeps_every_readable_message(tmp_
     monkeypatch.setenv("AUV_DIVE_INJECT_ENOSPC", "unit=60000")
     bag = tmp_path / "b"
     written, err = _write_golden(bag, "unit")
-    assert err is not None and err.errno == errno.ENOSPC and 0 < len(written) < 4001
+    assert err is not None and err.errno == errno.ENOSPC and 0 < len(written) < 4001   # the last one failed
     # closed without finishing: no summary, no metadata.yaml (a summary behind a torn chunk is unreadable)
     assert not (bag / "metadata.yaml").exists() and needs_recovery(bag)
     damage = []

@@ -7,11 +7,11 @@ the guided tuning, whose held-out wave floor is tests/test_trust.py's.
 import pytest
 
 from auv_dive_msgs_py.scenario.scenario import Scenario
-from auv_dive_msgs_py.vehicle.loadmodel import (BIAS_RW_CALM, BIAS_RW_WAVES, bias_rw_for,
+from auv_dive_msgs_py.vehicle.loadmodel import (BIAS_RW_CALM, BIAS_RW_WAVES, BIAS_RW_WAVES_KF, bias_rw_for,
                                                 load_model_for)
 from auv_dive_mpc import TUNINGS
 from auv_dive_mpc.factory import build_controller
-from auv_dive_mpc.tuning import for_sea
+from auv_dive_mpc.tuning import WAVES_FORECAST, for_sea
 
 
 @pytest.mark.parametrize("kw, calm", [(dict(case=1), True), (dict(case=2), False), (dict(case=3), False),
@@ -19,8 +19,28 @@ from auv_dive_mpc.tuning import for_sea
 def test_design_sea_of_a_scenario(kw, calm):
     sc = Scenario(**kw)
     assert sc.design_sea_calm is calm
-    assert bias_rw_for(sc) == (BIAS_RW_CALM if calm else BIAS_RW_WAVES)
-    assert load_model_for(sc).bias_rw == (BIAS_RW_CALM if calm else BIAS_RW_WAVES)
+    # the default loop: NROO in a calm design sea, kf-wave with its forecast in waves
+    assert (sc.observer, sc.disturbance) == (("nroo", "none") if calm else ("kf-wave", "forecast"))
+    assert bias_rw_for(sc) == (BIAS_RW_CALM if calm else BIAS_RW_WAVES_KF)
+    assert load_model_for(sc).bias_rw == (BIAS_RW_CALM if calm else BIAS_RW_WAVES_KF)
+    nroo = Scenario(observer="nroo", **kw)
+    assert bias_rw_for(nroo) == (BIAS_RW_CALM if calm else BIAS_RW_WAVES)
+
+
+@pytest.mark.parametrize("kw, loop", [
+    (dict(controller="pid"), ("nroo", "none")), (dict(controller="lqr-i"), ("nroo", "none")),
+    (dict(controller="nmpc"), ("nroo", "none")), (dict(tuning="paper"), ("nroo", "none")),
+    (dict(tuning="guided"), ("nroo", "none")), (dict(disturbance="none"), ("nroo", "none")),
+    (dict(disturbance="forecast"), ("kf-wave", "forecast")), (dict(observer="kf-wave"), ("kf-wave", "none")),
+    (dict(observer="nroo-wave"), ("nroo-wave", "none")), (dict(observer="foo"), ("foo", "none")),
+    (dict(observer="nroo", disturbance="none"), ("nroo", "none")),
+])
+def test_auto_observer_and_disturbance_in_waves(kw, loop):
+    """--observer / --disturbance auto pick kf-wave + forecast only for the default loop in waves."""
+    sc = Scenario(case=2, **kw)
+    assert (sc.observer, sc.disturbance) == loop
+    again = Scenario.from_dict(sc.to_dict())          # the record replays the same loop
+    assert (again.observer, again.disturbance) == loop
 
 
 def test_calm_bias_is_faster_than_the_wave_bias():
@@ -30,17 +50,35 @@ def test_calm_bias_is_faster_than_the_wave_bias():
 def test_default_is_guided_in_waves_only():
     assert for_sea("default", calm=True) == "default"
     assert for_sea("default", calm=False) == "guided"
+    assert for_sea("default", calm=False, forecast=True) is WAVES_FORECAST
+    assert for_sea("default", calm=True, forecast=True) == "default"
+    assert for_sea("guided", calm=False, forecast=True) == "guided"
     for name in ("paper", "guided"):
         assert for_sea(name, calm=False) == name and for_sea(name, calm=True) == name
     cfg = TUNINGS["default"]
     assert for_sea(cfg, calm=False) is cfg        # an MpcConfig is taken as given
 
 
-@pytest.mark.parametrize("case, kzd", [(1, 0.0), (2, TUNINGS["guided"].guidance_kzd), (3, TUNINGS["guided"].guidance_kzd)])
-def test_the_built_default_controller_follows_the_sea(case, kzd):
-    ctrl, _ = build_controller(Scenario(case=case))
+@pytest.mark.parametrize("case, observer, kzd", [(1, "auto", 0.0), (2, "auto", WAVES_FORECAST.guidance_kzd),
+                                                 (3, "auto", WAVES_FORECAST.guidance_kzd),
+                                                 (2, "nroo", TUNINGS["guided"].guidance_kzd)])
+def test_the_built_default_controller_follows_the_sea(case, observer, kzd):
+    ctrl, _ = build_controller(Scenario(case=case, observer=observer))
     assert ctrl.config.guidance_kzd == kzd
     assert kzd == 0.0 or ctrl.guidance is not None
+    forecast = case != 1 and observer == "auto"
+    assert ctrl.config.disturbance_forecast is forecast
+    # the wave-forecast loop has no pitch rows in its QP; the others keep the printed +-90 deg
+    assert (ctrl.output_bounds == []) is forecast
+
+
+def test_no_pitch_rows_config():
+    """theta bounds None: no pitch rows, an unbounded reference; one None alone is refused."""
+    from auv_dive_msgs_py.scenario.errors import BadInput
+
+    assert WAVES_FORECAST.theta_min_rad is None and WAVES_FORECAST.theta_max_rad is None
+    with pytest.raises(BadInput, match="both numbers or both None"):
+        TUNINGS["default"].with_overrides(theta_min_rad=None)
 
 
 def test_paper_tuning_and_nmpc_keep_their_configuration_in_waves():

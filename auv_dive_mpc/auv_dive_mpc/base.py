@@ -93,7 +93,7 @@ class ControllerBase:
         self.u_max = config.delta_max_rad
         self.du_max = config.rate_max_rad_s * self.Tp      # per prediction step (E9)
         self.du_max_ctrl = config.rate_max_rad_s * self.Ts  # per control step
-        bounds = [(1, config.theta_min_rad, config.theta_max_rad)]
+        bounds = [] if config.theta_min_rad is None else [(1, config.theta_min_rad, config.theta_max_rad)]
         if config.z_min is not None or config.z_max is not None:
             bounds.append((0, -1e6 if config.z_min is None else config.z_min,
                            1e6 if config.z_max is None else config.z_max))
@@ -224,7 +224,7 @@ class ControllerBase:
         if not (math.isfinite(z) and math.isfinite(th)):
             raise BadInput(f"reference must be two finite numbers [z_ref, theta_ref], got {ref!r}")
         c = self.config
-        if not (c.theta_min_rad <= th <= c.theta_max_rad):
+        if c.theta_min_rad is not None and not (c.theta_min_rad <= th <= c.theta_max_rad):
             raise BadInput(f"theta_ref {th:.6g} rad outside the pitch bounds [{c.theta_min_rad:.6g}, {c.theta_max_rad:.6g}]")
         if (c.z_min is not None and z < c.z_min) or (c.z_max is not None and z > c.z_max):
             raise BadInput(f"z_ref {z:.6g} m outside the depth bounds [{c.z_min}, {c.z_max}]")

@@ -39,14 +39,15 @@ def build_controller(sc, **overrides):
     """(controller, StateBiasEstimator or None) of a scenario: the one builder of the
     in-process runner and mpc_node.  The scenario's offset-free, forecast and
     fin-estimate choices override the tuning's (``--tuning paper`` defaults to none); MPC-NMOL's
-    ``--tuning default`` follows the design sea (``tuning.for_sea``: the guidance in waves)."""
+    ``--tuning default`` follows the design sea (``tuning.for_sea``: the guidance in waves, with
+    the forecast ``WAVES_FORECAST``)."""
     model = get_model(sc.plant, sc.Ts)
     over = {}
     tuning = sc.tuning
     if sc.controller == "mpc-nmol":
         over = {"offset_free": sc.offset_free_on, "disturbance_forecast": sc.forecast_on,
                 "fin_estimate": sc.fin_estimate_on}
-        tuning = for_sea(sc.tuning, sc.design_sea_calm)
+        tuning = for_sea(sc.tuning, sc.design_sea_calm, sc.forecast_on)
     ctrl = make_controller(sc.controller, model, tuning=tuning, **{**over, **overrides})
     load = load_model_for(sc)
     state_bias = None

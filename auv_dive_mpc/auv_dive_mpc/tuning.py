@@ -38,7 +38,8 @@ class MpcConfig:
     r            input-increment weight (R = r I_Nu)
     terminal_weight    factor on Q at the last prediction step (1 = none)
     delta_max_rad, rate_max_rad_s   |delta| and |d delta/dt| limits
-    theta_min_rad, theta_max_rad    pitch bounds; z_min, z_max optional depth bounds
+    theta_min_rad, theta_max_rad    pitch bounds (None, None: no pitch rows in the QP; the
+                 reference is then unbounded); z_min, z_max optional depth bounds
     linearisation  "printed" (eq. 40) or "affine" (Taylor, E4)
     disturbance_ff feed forward the one-step model error of eq. (46) (E7)
     offset_free  use the observer's bias estimate: constant load in the prediction
@@ -76,8 +77,8 @@ class MpcConfig:
     terminal_weight: float = 1.0
     delta_max_rad: float = DELTA_MAX_RAD
     rate_max_rad_s: float = DELTA_RATE_MAX_RAD_S
-    theta_min_rad: float = -math.radians(90.0)
-    theta_max_rad: float = math.radians(90.0)
+    theta_min_rad: float | None = -math.radians(90.0)
+    theta_max_rad: float | None = math.radians(90.0)
     z_min: float | None = None
     z_max: float | None = None
     linearisation: str = "printed"
@@ -113,12 +114,15 @@ class MpcConfig:
             object.__setattr__(self, name, as_number(name, getattr(self, name), nonneg=True))
         object.__setattr__(self, "guidance_theta_max_rad",
                            as_number("guidance_theta_max_rad", self.guidance_theta_max_rad, positive=True))
-        tmin = as_number("theta_min_rad", self.theta_min_rad)
-        tmax = as_number("theta_max_rad", self.theta_max_rad)
-        if tmin > tmax:
-            raise BadInput(f"theta_min_rad ({tmin}) > theta_max_rad ({tmax})")
-        object.__setattr__(self, "theta_min_rad", tmin)
-        object.__setattr__(self, "theta_max_rad", tmax)
+        if (self.theta_min_rad is None) != (self.theta_max_rad is None):
+            raise BadInput("theta_min_rad and theta_max_rad are both numbers or both None (no pitch rows)")
+        if self.theta_min_rad is not None:
+            tmin = as_number("theta_min_rad", self.theta_min_rad)
+            tmax = as_number("theta_max_rad", self.theta_max_rad)
+            if tmin > tmax:
+                raise BadInput(f"theta_min_rad ({tmin}) > theta_max_rad ({tmax})")
+            object.__setattr__(self, "theta_min_rad", tmin)
+            object.__setattr__(self, "theta_max_rad", tmax)
         for name in ("z_min", "z_max"):
             v = getattr(self, name)
             if v is not None:
@@ -184,12 +188,29 @@ DEFAULT = MpcConfig(Np=60, Nu=2, move_block=15, Tp=0.1, q_depth=0.1, q_pitch=1.0
 #: waves only (``for_sea``): docs/controller_design.md.
 GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 
+#: The default loop in waves with the kf-wave observer's load forecast (``for_sea`` with
+#: forecast; issue 24, docs/controller_design.md): GUIDED with the depth-rate guidance gain
+#: 1.2 rad per m/s and no pitch rows in the QP.  Why 1.2: Case 2 / 3 seeds 0-19 depth RMS
+#: after 30 s 0.205 / 0.202 m with 0.6, 0.199 / 0.196 with 0.9, 0.200 / 0.192 with 1.2,
+#: 0.208 / 0.192 with 1.6; with model errors in waves (seeds 0-9) 1.2 against 0.6: -9 N with
+#: fin x0.5 0.346 / 0.248 against 0.381 / 0.273 m, fin x0.25 0.392 / 0.336 against 0.464 /
+#: 0.325.  Why no pitch rows: the printed +-90 deg bounds on a 6 s linear prediction that
+#: carries the forecast load are crossed on 1-4 % of the steps (never by the vehicle: its
+#: largest pitch in 1,000 seas is 57 deg), and each such step leaves the fast path for the full
+#: QP (about 1.7 ms); without the rows the same seeds give the same depth RMS to 1 mm and
+#: the median run's p99 step falls from 1.29 to 0.14 ms (Case 2 seeds 0-19).
+WAVES_FORECAST = dataclasses.replace(GUIDED, guidance_kzd=1.2, theta_min_rad=None, theta_max_rad=None)
+
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT, "guided": GUIDED}
 
 
-def for_sea(tuning, calm: bool):
+def for_sea(tuning, calm: bool, forecast: bool = False):
     """The configuration the tuning ``tuning`` (a name or an MpcConfig) runs with in a design
-    sea that is ``calm`` or not (``Scenario.design_sea_calm``; issue 24).
+    sea that is ``calm`` or not (``Scenario.design_sea_calm``; issue 24), with or without the
+    observer's load ``forecast`` (``Scenario.forecast_on``).
+
+    ``"default"`` in waves with the forecast (the default loop there, ``Scenario.resolve_loop``)
+    is ``WAVES_FORECAST``.
 
     ``"default"`` in waves is ``"guided"`` (``GUIDED``): the depth-rate guidance damps the
     wave-driven depth rate (Case 2 seeds 0-99, with the wave bias of ``loadmodel.BIAS_RW_WAVES``:
@@ -199,7 +220,7 @@ def for_sea(tuning, calm: bool):
     water keeps ``DEFAULT``.  Every other name (and an
     MpcConfig) is the same in both.  docs/controller_design.md has the measurements."""
     if tuning == "default" and not calm:
-        return "guided"
+        return WAVES_FORECAST if forecast else "guided"
     return tuning
 
 

@@ -61,6 +61,8 @@ def describe(exc: BaseException) -> str:
         return 'fails its CRC'
     if name == 'EndOfFile':
         return 'ends inside a record'
+    if name in ('ZstdError', 'LZ4FrameError') or 'decompress' in text.lower():
+        return 'does not decompress'          # the codec caught the damage before the CRC could
     return f'{name}: {text[:80]}' if text else name
 
 

@@ -129,6 +129,17 @@ def _chunk_records(chunk) -> list:
         raise McapError(f'damaged lz4 chunk: {e}') from None
 
 
+def _short_read_at_end(f, e: BaseException) -> bool:
+    """A struct error from a read that reached the end of the file: the file ends inside a
+    record's opcode and length (fewer than 9 bytes), which the library does not call EndOfFile."""
+    import struct
+
+    if not isinstance(e, struct.error):
+        return False
+    here = f.tell()
+    return here >= f.seek(0, 2)
+
+
 def _linear_records(f, path=None, damage: Optional[List[Damage]] = None) -> Iterator[Tuple]:
     """('msg', schema, channel, message) and ('meta', metadata) in file order.
 
@@ -152,7 +163,7 @@ def _linear_records(f, path=None, damage: Optional[List[Damage]] = None) -> Iter
         except StopIteration:
             return
         except errs as e:
-            if isinstance(e, EndOfFile):
+            if isinstance(e, EndOfFile) or _short_read_at_end(f, e):
                 if last_bad_chunk is not None and damage and damage[-1] is last_bad_chunk:
                     damage.pop()    # the chunk was damaged by the cut, not by flipped bytes
                     pos = last_bad_chunk.offset

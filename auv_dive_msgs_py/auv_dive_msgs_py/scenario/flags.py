@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 
 from auv_dive_msgs_py.scenario.ranges import RANGES
-from auv_dive_msgs_py.scenario.scenario import (CASES, CONTROLLERS, DISTURBANCES, GAINS, OBSERVERS, OFFSET_FREE,
-                                                TUNINGS, Scenario)
+from auv_dive_msgs_py.scenario.scenario import (AUTO, CASES, CONTROLLERS, DISTURBANCES, GAINS, OBSERVERS,
+                                                OFFSET_FREE, TUNINGS, Scenario)
 from auv_dive_msgs_py.vehicle.model import PRESETS
 
 __all__ = ['SCENARIO_FLAGS', 'REPEATABLE', 'parse_bool', 'scenario_flags', 'flag_aliases', 'normalise_flag']
@@ -21,7 +21,8 @@ __all__ = ['SCENARIO_FLAGS', 'REPEATABLE', 'parse_bool', 'scenario_flags', 'flag
 #: dataclass; a field not listed here gets --field-name (or its ``metadata`` flag/help/choices).
 SCENARIO_FLAGS = {
     "case": (None, "1 = no waves, 2 = waves, 3 = waves starting at the reference depth", CASES),
-    "observer": (None, "or MODULE:FACTORY (a user's observer, docs/controllers.md)", OBSERVERS),
+    "observer": (None, "or MODULE:FACTORY (a user's observer, docs/controllers.md); auto = kf-wave for "
+                 "mpc-nmol with --tuning default in waves, nroo otherwise", (AUTO,) + OBSERVERS),
     "controller": (None, "or MODULE:FACTORY (a user's controller; launch: external)", CONTROLLERS),
     "tuning": (None, None, TUNINGS),
     "plant": (None, None, PRESETS),
@@ -42,7 +43,8 @@ SCENARIO_FLAGS = {
     "delta_max_deg": (None, "elevator angle limit of plant and controller, deg", None),
     "depth_ref_rate": (None, "ramp the depth reference from z0 at this rate, m/s (0 = a step)", None),
     "disturbance": (None, "the observer's wave-load forecast in the MPC prediction "
-                    "(forecast needs --observer kf-wave or nroo-wave)", DISTURBANCES),
+                    "(forecast needs --observer kf-wave or nroo-wave; auto = forecast with the auto "
+                    "observer's kf-wave, none otherwise)", (AUTO,) + DISTURBANCES),
     "offset_free": (None, "bias estimate + steady-state target (auto = on with --tuning default)", OFFSET_FREE),
     "fin_estimate": (None, "online fin-effectiveness estimate F^ (computed on the observer side, the MPC "
                      "predicts with it; auto = on with --tuning default)", OFFSET_FREE),

@@ -21,6 +21,9 @@ OBSERVERS = ("nroo", "foo", "truth", "kf-wave", "nroo-wave")
 #: Observers that carry the wave-load oscillators (issue 14).
 LOAD_OBSERVERS = ("kf-wave", "nroo-wave")
 DISTURBANCES = ("none", "forecast")
+#: The default of --observer and --disturbance: the default loop's pair for the design sea
+#: (``Scenario.resolve_loop``, issue 24); never left in a built Scenario.
+AUTO = "auto"
 OFFSET_FREE = ("auto", "on", "off")
 #: Documented ranges of --plant-coeff (issue 17; buoyancy_n and fin_scale are in ranges.RANGES).
 COEFF_SCALE_RANGE = (0.1, 10.0)      # VALUE / nominal, same sign
@@ -63,7 +66,7 @@ class Scenario:
     """
 
     case: int = 2
-    observer: str = "nroo"
+    observer: str = AUTO
     controller: str = "mpc-nmol"
     tuning: str = "default"
     plant: str = "remus"
@@ -83,7 +86,7 @@ class Scenario:
     rate_max_deg_s: float = 5.0
     delta_max_deg: float = 30.0
     depth_ref_rate: float = 0.0
-    disturbance: str = "none"
+    disturbance: str = AUTO
     offset_free: str = "auto"
     fin_estimate: str = "auto"
     buoyancy_n: float = 0.0
@@ -98,7 +101,7 @@ class Scenario:
         object.__setattr__(self, "case", _choice("case", case, CASES))
         # built-in names, or MODULE:FACTORY (a user's; imported when the run is built, plugin.py)
         if not is_factory_name(self.observer):
-            _choice("observer", self.observer, OBSERVERS + ("MODULE:FACTORY",))
+            _choice("observer", self.observer, (AUTO,) + OBSERVERS + ("MODULE:FACTORY",))
         if not is_factory_name(self.controller) and self.controller != EXTERNAL:
             _choice("controller", self.controller, CONTROLLERS + (EXTERNAL, "MODULE:FACTORY"))
         _choice("tuning", self.tuning, TUNINGS)
@@ -124,7 +127,7 @@ class Scenario:
         object.__setattr__(self, "z0", z0)
         for name in ("theta0_deg", "rate_max_deg_s", "delta_max_deg", "depth_ref_rate"):
             object.__setattr__(self, name, in_range(name, getattr(self, name)))
-        _choice("disturbance", self.disturbance, DISTURBANCES)
+        _choice("disturbance", self.disturbance, (AUTO,) + DISTURBANCES)
         _choice("offset_free", self.offset_free, OFFSET_FREE)
         _choice("fin_estimate", self.fin_estimate, OFFSET_FREE)
         b = in_range("buoyancy_n", self.buoyancy_n)
@@ -136,6 +139,9 @@ class Scenario:
         object.__setattr__(self, "plant_coeffs", format_coeffs(parse_coeffs(self.plant_coeffs)))
         if self.plant != "remus" and (b != 0.0 or f != 1.0 or self.plant_coeffs):
             raise BadInput("buoyancy_n, fin_scale and plant_coeffs perturb the remus plant only (--plant remus)")
+        obs, dist = self.resolve_loop()
+        object.__setattr__(self, "observer", obs)
+        object.__setattr__(self, "disturbance", dist)
         if self.disturbance == "forecast":
             if self.observer not in LOAD_OBSERVERS:
                 raise BadInput(f"--disturbance forecast needs an observer with a load estimate "
@@ -150,6 +156,26 @@ class Scenario:
             raise BadInput("fin_estimate on applies to the mpc-nmol controller only")
         if self.duration < self.Ts:
             raise BadInput(f"duration {self.duration!r} s is shorter than one sample ({self.Ts} s)")
+
+    def resolve_loop(self) -> tuple[str, str]:
+        """(observer, disturbance) with ``auto`` resolved (issue 24; called by __post_init__).
+
+        The default loop in a design sea with waves (``design_sea_calm`` false), for MPC-NMOL
+        with ``--tuning default``, is the kf-wave observer with its load forecast in the
+        prediction (docs/controller_design.md: depth RMS after 30 s, Case 2 / 3 seeds 0-99,
+        measured against NROO + MPC-NMOL); everywhere else (calm design sea, another
+        controller or tuning, ``--disturbance none``) the NROO without a forecast.  An
+        observer given by name keeps ``auto`` disturbance at none, as before."""
+        obs, dist = self.observer, self.disturbance
+        if obs == AUTO:
+            wave_loop = (self.controller == "mpc-nmol" and self.tuning == "default"
+                         and not self.design_sea_calm and dist in (AUTO, "forecast"))
+            obs = "kf-wave" if wave_loop else "nroo"
+            if dist == AUTO:
+                dist = "forecast" if wave_loop else "none"
+        elif dist == AUTO:
+            dist = "none"
+        return obs, dist
 
     @property
     def steps(self) -> int:

@@ -252,9 +252,9 @@ rosbag2_bagfile_information:
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
-    - case2_kfwave_forecast_0.mcap
+    - case2_nroo_0.mcap
   files:
-    - path: case2_kfwave_forecast_0.mcap
+    - path: case2_nroo_0.mcap
       starting_time:
         nanoseconds_since_epoch: 0
       duration:
