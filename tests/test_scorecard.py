@@ -28,12 +28,30 @@ def test_plan_counts_and_names():
     assert all(k["plant_coeffs"] == "M_uw=6" for k in munk)
 
 
+def test_a_column_with_its_own_observer():
+    """NAME+OBSERVER: the NROO loop beside the default (kf-wave + forecast in waves)."""
+    from auv_dive_msgs_py.scenario.scenario import Scenario
+
+    cs = parse_controllers("mpc-nmol,mpc-nmol+nroo,pid@paper+foo")
+    assert cs[1] == {"label": "mpc-nmol+nroo", "controller": "mpc-nmol", "observer": "nroo"}
+    assert cs[2] == {"label": "pid@paper+foo", "controller": "pid", "tuning": "paper", "observer": "foo"}
+    plan = Plan(cs[:2], [0])
+    loops = {(r["label"], r["row"]): Scenario(**r["kwargs"]) for r in plan.runs}
+    assert (loops["mpc-nmol", "case2"].observer, loops["mpc-nmol", "case2"].disturbance) == ("kf-wave", "forecast")
+    assert (loops["mpc-nmol+nroo", "case2"].observer, loops["mpc-nmol+nroo", "case2"].disturbance) == ("nroo", "none")
+    from auv_dive_sim.campaign.scorecard_report import _loops
+
+    assert _loops(plan) == {"mpc-nmol": {"waves": "kf-wave + forecast", "calm": "nroo"},
+                            "mpc-nmol+nroo": {"waves": "nroo", "calm": "nroo"}}
+
+
 @pytest.mark.parametrize("args, needle", [
     (("--controllers", "pid,pdi"), "unknown controller 'pdi'"),
     (("--controllers", "pid,pid"), "lists a controller twice"),
     (("--controllers", "external"), "external is a foreign node"),
     (("--controllers", "pid", "--seeds-for", "nmpc=0-4"), "--seeds-for 'nmpc=0-4'"),
     (("--controllers", "pid@fast"), "unknown tuning 'fast'"),
+    (("--controllers", "mpc-nmol+kalman"), "unknown observer 'kalman'"),
 ])
 def test_bad_arguments_exit_2(tmp_path, args, needle):
     assert_bad_input(run_cli("scorecard", *args, "--out", tmp_path / "sc"), needle)

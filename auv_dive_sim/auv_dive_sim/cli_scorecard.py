@@ -42,6 +42,7 @@ def add_parser(sub) -> None:
                                           "paired comparisons (scorecard.md, CSV, figures)")
     sc.add_argument("--controllers", required=True,
                     help="comma list: mpc-nmol, nmpc, pid, lqr-i, MODULE:FACTORY; NAME@paper = --tuning paper; "
+                         "NAME+OBSERVER = that observer (e.g. mpc-nmol+nroo); "
                          "the first is the reference of the paired comparisons")
     sc.add_argument("--seeds", default=None, help="wave seeds (default 0-99): 0-99, 0,3,7 or 0-4,10")
     sc.add_argument("--seeds-for", action="append", default=[], dest="seeds_for", metavar="CONTROLLER=SEEDS",

@@ -7,7 +7,8 @@ Rows (``ROWS``): Case 2 and Case 3 over the seeds (the wave sea of each seed); c
 Case 1 nominal, buoyancy +9 / -9 N, fin lift x0.5 / x2, Munk moment x0.25 / x1.5
 (M_uw = 6 / 36 of 24), sensor noise (seed 0 each: one run, the same for every
 controller).  A controller is a registry name (``mpc-nmol``, ``pid``, ``MODULE:FACTORY``,
-...), with ``@paper`` for ``--tuning paper`` (``mpc-nmol@paper``).  Runs per controller:
+...), with ``@paper`` for ``--tuning paper`` (``mpc-nmol@paper``) and ``+OBSERVER`` for an
+observer other than the default loop's (``mpc-nmol+nroo``).  Runs per controller:
 2 x (its seeds) + 7.  ``--seeds-for NAME=A-B`` gives one controller fewer seeds (nmpc is
 about 60x slower); the paired statistics use the seeds both controllers ran.
 
@@ -38,12 +39,18 @@ SCHEMA = "auv-dive-scorecard/1"
 
 
 def parse_controller(item: str) -> dict:
-    """``NAME`` or ``NAME@TUNING`` -> {"label", "controller", "tuning"} (validated by Scenario)."""
+    """``NAME[@TUNING][+OBSERVER]`` -> {"label", "controller"[, "tuning"][, "observer"]} (validated
+    by Scenario).  Without ``+OBSERVER`` the scenario's ``auto`` observer (the default loop:
+    kf-wave + forecast in waves for mpc-nmol, the NROO otherwise); ``mpc-nmol+nroo`` is the NROO
+    loop in waves too."""
     item = item.strip()
-    name, _, tuning = item.partition("@")
+    head, _, observer = item.partition("+")
+    name, _, tuning = head.partition("@")
     kw = {"controller": name}
     if tuning:
         kw["tuning"] = tuning
+    if observer:
+        kw["observer"] = observer
     try:
         Scenario(**kw)
     except BadInput as e:

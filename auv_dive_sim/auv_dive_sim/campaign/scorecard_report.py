@@ -133,8 +133,23 @@ def summarise(plan, rows: dict, bound: dict | None = None) -> dict:
     for row in [r for r in plan_rows() if r not in ("case2", "case3")]:
         s["calm"][row] = {lb: {m: _num((by.get((lb, row), {}).get(0) or {}).get(m)) for m in CALM_METRICS}
                           for lb in labels}
+    s["loops"] = _loops(plan)
     s["targets"] = targets.evaluate(s, by, labels)
     return s
+
+
+def _loops(plan) -> dict:
+    """{label: {"waves": "OBSERVER[ + forecast]", "calm": ...}}: the observer each column ran
+    (the ``auto`` default resolves per sea, ``Scenario.resolve_loop``)."""
+    from auv_dive_msgs_py.scenario.scenario import Scenario
+
+    out = {}
+    for r in plan.runs:
+        where = "waves" if r["row"] in ("case2", "case3") else "calm"
+        if where not in out.setdefault(r["label"], {}):
+            sc = Scenario(**r["kwargs"])
+            out[r["label"]][where] = sc.observer + (" + forecast" if sc.forecast_on else "")
+    return out
 
 
 def plan_rows() -> list:
@@ -169,7 +184,10 @@ def markdown(s: dict) -> str:
          + "calm rows one run each (seed 0).  Runs per controller: "
          + ", ".join(f"{lb} {s['finished'][lb]}/{s['runs_per_controller'][lb]}" for lb in labels) + ".",
          "Wave seeds finished (both cases): "
-         + "; ".join(f"{lb} {_seed_text(s['wave_seeds_done'][lb]) or 'none'}" for lb in labels) + ".", ""]
+         + "; ".join(f"{lb} {_seed_text(s['wave_seeds_done'][lb]) or 'none'}" for lb in labels) + ".",
+         "Observers (and the MPC's load forecast): "
+         + "; ".join(f"{lb} " + ", ".join(f"{k} {v}" for k, v in s.get("loops", {}).get(lb, {}).items())
+                     for lb in labels) + ".", ""]
     for row in ("case2", "case3"):
         L += [f"## {desc[row]}", "",
               "| controller | runs | depth RMS after 30 s, m (mean [95 % CI]) | peak after 30 s, m | overshoot, m "
