@@ -1,8 +1,10 @@
 """The default loop follows the design sea state (issue 24; docs/controller_design.md, Status):
-calm water gets a fast offset-free bias and no depth guidance, waves a slow bias and the guided
-tuning.  Quick tests pin the wiring; the slow ones assert the calm floors measured (the issue's
-rows: within 0.3 m after 40 s and 0.05 m at 60 s; the nominal dive).  The default in waves is
-the guided tuning, whose held-out wave floor is tests/test_trust.py's.
+calm water gets the NROO with a fast offset-free bias and no depth guidance; waves the kf-wave
+observer with its load forecast and ``tuning.WAVES_FORECAST`` (``Scenario.resolve_loop``), or
+with ``--observer nroo`` a slow bias and the guided tuning (whose held-out floor is
+tests/test_trust.py's).  Quick tests pin the wiring; the slow ones assert the calm floors
+measured (the issue's rows: within 0.3 m after 40 s and 0.05 m at 60 s; the nominal dive) and
+the default's held-out wave floor.
 """
 import pytest
 
@@ -137,3 +139,25 @@ def test_kf_wave_bias_is_faster_in_waves(kw, rw):
     want = BIAS_RW_WAVES_KF if rw == "waves_kf" else BIAS_RW_CALM
     assert bias_rw_for(sc) == want and load_model_for(sc).bias_rw == want
     assert all(k > w for k, w in zip(BIAS_RW_WAVES_KF, BIAS_RW_WAVES))
+
+
+#: Case 2 seeds 1000-1002 (held out), depth RMS after 30 s of the default loop (kf-wave +
+#: forecast, WAVES_FORECAST), measured 0.1275 / 0.1964 / 0.2228 m (mean 0.182); the NROO loop
+#: 0.2069 / 0.2502 / 0.2612 m; the pid 0.1539 / 0.2166 / 0.2258 m (docs/scorecard/heldout/).
+DEFAULT_WAVE_FLOOR_1000_1002 = 0.191          # the measured mean + 5 %
+
+
+@pytest.mark.slow
+def test_the_default_in_waves_beats_the_nroo_loop_on_held_out_seas():
+    from auv_dive_sim import simulate
+    from auv_dive_sim.metrics import compute_metrics
+
+    rms = {}
+    for obs in ("auto", "nroo"):
+        for seed in (1000, 1001, 1002):
+            m = compute_metrics(simulate(Scenario(case=2, seed=seed, observer=obs)))
+            rms[obs, seed] = m["depth"]["rms_after_30s_m"]
+            if obs == "auto":
+                assert m["pitch"]["max_abs_deg"] < 45.0 and m["depth"]["max_abs_after_40s_m"] < 1.0
+    assert sum(rms["auto", s] for s in (1000, 1001, 1002)) / 3 <= DEFAULT_WAVE_FLOOR_1000_1002
+    assert all(rms["auto", s] < rms["nroo", s] for s in (1000, 1001, 1002))
