@@ -212,7 +212,8 @@ def for_sea(tuning, calm: bool, forecast: bool = False):
     ``"default"`` in waves with the forecast (the default loop there, ``Scenario.resolve_loop``)
     is ``WAVES_FORECAST``.
 
-    ``"default"`` in waves is ``"guided"`` (``GUIDED``): the depth-rate guidance damps the
+    ``"default"`` in waves without the forecast (``--observer nroo``) is ``"guided"``
+    (``GUIDED``): the depth-rate guidance damps the
     wave-driven depth rate (Case 2 seeds 0-99, with the wave bias of ``loadmodel.BIAS_RW_WAVES``:
     depth RMS after 30 s 0.241 m, against 0.314 m for the earlier default without guidance and
     bias 0.5 / 0.03), while in calm water (with the calm bias) it settles the nominal dive in

@@ -139,13 +139,15 @@ class Scenario:
         object.__setattr__(self, "plant_coeffs", format_coeffs(parse_coeffs(self.plant_coeffs)))
         if self.plant != "remus" and (b != 0.0 or f != 1.0 or self.plant_coeffs):
             raise BadInput("buoyancy_n, fin_scale and plant_coeffs perturb the remus plant only (--plant remus)")
+        was_auto = self.observer == AUTO
         obs, dist = self.resolve_loop()
         object.__setattr__(self, "observer", obs)
         object.__setattr__(self, "disturbance", dist)
         if self.disturbance == "forecast":
             if self.observer not in LOAD_OBSERVERS:
+                why = " (the auto observer for this loop)" if was_auto else ""
                 raise BadInput(f"--disturbance forecast needs an observer with a load estimate "
-                               f"({', '.join(LOAD_OBSERVERS)}); {self.observer!r} provides none")
+                               f"({', '.join(LOAD_OBSERVERS)}); {self.observer!r}{why} provides none")
             if self.controller != "mpc-nmol":
                 raise BadInput("--disturbance forecast applies to the mpc-nmol controller only")
         if self.offset_free == "on" and (self.observer in ("foo",) or self.observer not in OBSERVERS
