@@ -125,12 +125,11 @@ def test_fault_run_commands_safe_and_depth_as_fault_free(fault_run):
           f"peak command {math.degrees(np.max(np.abs(cmds))):.2f} deg, sim timeouts {m['faults']['sim_timeouts']}")
     # Still under control after the faults (a loose bound that holds today) ...
     assert abs(z_final - z_free) <= 1.0, (z_final, z_free)
-    # ... the criterion is within 0.3 m of the fault-free run: the default loop in
-    # waves (kf-wave + forecast) is 0.53-0.60 m off at 20 s over three runs (the NROO loop
-    # 0.15 m; before the free surface 0.32-0.5 m), almost all of it from stale@10:0.3 (0.67 m
-    # alone: docs/reliability.md), so the measured floor is held here and the 0.3 m target is
-    # in the docs.
-    assert abs(z_final - z_free) <= 0.7, (z_final, z_free)
+    # ... and the criterion: within 0.3 m of the fault-free run.  Measured with the
+    # default loop in waves (kf-wave + forecast): 0.094 m at 20 s (two runs); 0.53-0.60 m before
+    # the observer session undid a frozen sensor's accepted repeats ('stale_rollback',
+    # docs/reliability.md); the NROO loop 0.15-0.17 m.
+    assert abs(z_final - z_free) <= 0.3, (z_final, z_free)
 
 
 @pytest.mark.needs_workspace
@@ -150,6 +149,9 @@ def test_fault_run_diagnostics(fault_run):
     assert set(range(300, 350)) <= set(ks("nonfinite_y"))
     assert set(ks("spike_y")) >= {500, 504}
     assert ks("stale_y") and min(ks("stale_y")) >= 1000 and max(ks("stale_y")) < 1030
+    # the frozen reading (y(999) from k = 1000) is rejected from its 10th identical sample
+    # (k = 1008); the 8 repeats accepted before it are undone there
+    assert ks("stale_rollback") == [min(ks("stale_y"))] == [1008]
     assert ks("gap_20") == [1220]
     restart = [d for k, f, d in faults if "restart" in f]
     assert len(restart) == 1 and "E15" in restart[0]["message"] and 800 <= restart[0]["values"]["k"] < 900

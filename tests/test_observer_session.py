@@ -212,3 +212,65 @@ def test_a_clean_lockstep_sequence_equals_the_bare_observer(mode):
         np.testing.assert_array_equal(est[0].xhat, ref.update(y_of(k), u))
         u = 0.01 * np.cos(0.2 * k)
         s.on_command(t(k), u)
+
+
+def _frozen_run(stale_samples=4, frozen=(10, 20)):
+    """Realtime session over y_of(k), the reading frozen (repeated) for k in [frozen), commands
+    u(k) = 0.01 cos(0.2 k); returns (session, estimates, diagnostics per k)."""
+    s = session(mode="realtime", gate=MeasurementGate(stale_samples=stale_samples, gate_depth=10.0))
+    out = []
+    for k in range(30):
+        y = y_of(frozen[0] - 1) if frozen[0] <= k < frozen[1] else y_of(k)
+        out.append(split(s.on_measurement(t(k), y, now=0.0)))
+        s.on_command(t(k), 0.01 * np.cos(0.2 * k))
+    return s, out
+
+
+def test_a_frozen_reading_is_undone_when_the_gate_calls_it_stale():
+    """The gate uses the first stale_samples - 1 exact repeats; when it rejects the next one,
+    the observer is put back to where it was before them and predicts through them: from then
+    on the estimate is the one of an observer that never used any repeat."""
+    s, out = _frozen_run(stale_samples=4)
+    ref = fresh()
+    first_bad = 10
+    for k in range(30):
+        y = y_of(k)
+        if first_bad <= k < 20:                      # the reference sees no repeat at all
+            y = np.array([np.nan, np.nan])
+        xr = ref.update(y, 0.01 * np.cos(0.2 * (k - 1)) if k else 0.0)
+        est, diag = out[k]
+        fault = diag[0].values["fault"]
+        if k < first_bad or k >= first_bad + 2:       # samples 10-11: the two repeats used
+            np.testing.assert_allclose(est[0].xhat, xr, rtol=0, atol=1e-12, err_msg=f"k = {k}")
+        if k == first_bad + 2:                        # the 4th in a row (y(9) + 3 repeats)
+            assert fault == "stale_y,stale_rollback", fault
+            assert "the 2 repeats of this reading used before it were undone" in diag[0].message
+        elif first_bad + 2 < k < 20:
+            assert fault == "stale_y"
+    assert s._frozen is None
+
+
+def test_repeats_that_stop_before_the_gate_keep_their_update():
+    """A reading repeated fewer times than stale_samples is a good reading: nothing undone."""
+    s, out = _frozen_run(stale_samples=10, frozen=(10, 14))
+    ref = fresh()
+    for k in range(30):
+        y = y_of(9) if 10 <= k < 14 else y_of(k)
+        xr = ref.update(y, 0.01 * np.cos(0.2 * (k - 1)) if k else 0.0)
+        np.testing.assert_allclose(out[k][0][0].xhat, xr, rtol=0, atol=1e-12)
+        assert "stale" not in out[k][1][0].values["fault"]
+    assert s._frozen is None
+
+
+@pytest.mark.parametrize("kind", ["kf-wave", "nroo", "foo", "nroo-wave"])
+def test_every_builtin_observer_can_be_copied_for_the_rollback(kind):
+    import copy
+
+    from auv_dive_msgs_py.scenario.scenario import Scenario
+    from auv_dive_observer import build_estimator
+
+    o = build_estimator(Scenario(case=2, observer=kind))
+    o.update(np.array([0.1, 0.0]), 0.0)
+    c = copy.deepcopy(o)
+    y, u = np.array([0.12, 0.01]), 0.01
+    np.testing.assert_array_equal(o.update(y, u), c.update(y, u))

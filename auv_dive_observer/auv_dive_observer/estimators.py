@@ -41,6 +41,10 @@ class _FinWrapper:
         self.fin = FinEffectivenessEstimator(model)
 
     def __getattr__(self, name):
+        # only once ``inner`` is set: copy.deepcopy builds the object without __init__ and looks
+        # up __setstate__ first (the observer session's frozen-sensor rollback copies observers)
+        if name == "inner":
+            raise AttributeError(name)
         return getattr(self.inner, name)
 
     # read every step (runner, observer session): explicit, not through __getattr__,

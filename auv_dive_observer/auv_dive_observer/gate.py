@@ -48,6 +48,11 @@ class MeasurementGate:
         self._repeats = 0
         self._spikes = 0
 
+    @property
+    def repeats(self) -> int:
+        """How many times in a row the last checked reading has come, bit for bit (1: a new one)."""
+        return self._repeats
+
     def check(self, y, y_pred=None):
         z, th = float(y[0]), float(y[1])
         if not (math.isfinite(z) and math.isfinite(th)):

@@ -31,7 +31,9 @@ estimate is still published for the sample):
 * a measurement the gate rejects (:class:`~auv_dive_observer.gate.MeasurementGate`:
   NaN/inf, out of range, frozen for ``stale_samples`` samples, or further than
   the gate from the one-step prediction) is not used: the observer predicts
-  through it (the core's open-loop step with u(k-1));
+  through it (the core's open-loop step with u(k-1)); when the gate calls a reading
+  frozen, the exact repeats of it used before that are undone ('stale_rollback':
+  the observer as it was before them predicts through them);
 * a gap in the stamps (dropped samples) is predicted through sample by
   sample with the held command; a gap over ``max_gap`` samples re-initialises;
 * started (or restarted after a kill) at t > 0: the observer has no state and
@@ -59,6 +61,7 @@ such samples and holds its command after ``max_coast_s``.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import List, Optional, Union
 
@@ -136,6 +139,7 @@ class ObserverSession:
         self.pending_faults = []  # (fault, note) of rejected inputs, said with the next estimate
         self.malformed = 0        # malformed input messages ignored
         self.foreign = 0          # messages of foreign publishers ignored (issue 25; the node tells them)
+        self._frozen = None       # (observer copy, [u]) before a run of exact repeats (_frozen_sensor)
 
     # --- inputs ---------------------------------------------------------------
     def on_command(self, t_ns: int, u: float) -> List[Output]:
@@ -274,6 +278,8 @@ class ObserverSession:
         notes = []
         started = self.obs.started
         gap = (t_ns - self.last_t) // self.Ts_ns - 1 if started and self.last_t is not None else 0
+        if gap > 0:
+            self._frozen = None      # a rollback would skip the gap's predictions
         if gap > self.max_gap:
             faults.append('gap_reset')
             notes.append(f'{gap} samples missing (> max_gap_s): re-initialised from this measurement (E15)')
@@ -307,6 +313,7 @@ class ObserverSession:
         if not accept:
             notes.append(f'measurement {reason[:-2].replace("_", "-")} (z = {y[0]:.6g} m, theta = {y[1]:.6g} rad) '
                          'rejected: predicting through it')
+        self._frozen_sensor(accept, reason, reinit, started, u_prev, faults, notes)
         if reinit:
             if 'reinit_consistent_pair' not in faults:
                 notes.append('re-acquired after a run of rejections: re-initialised from this measurement (E15)')
@@ -333,6 +340,38 @@ class ObserverSession:
         message = '; '.join(notes) if notes else (','.join(faults) if faults else None)
         return self._answer(t_ns, xhat, ','.join(faults) or None, u_prev=u_prev, message=message, cov=cov, d=d,
                             fin=fin)
+
+    def _frozen_sensor(self, accept, reason, reinit, started, u_prev, faults, notes) -> None:
+        """Undo what a frozen sensor taught the observer (issue 24, docs/reliability.md).
+
+        The gate rejects a reading from its ``stale_samples``-th exact repeat; the repeats
+        before that were used.  Before the first of them the observer is copied; when the gate
+        calls the run stale, that copy comes back and predicts through the accepted repeats on
+        their own commands, as if they had been rejected too.  (Measured: kf-wave + forecast,
+        Case 2, a 0.3 s frozen reading at t = 10 s, in the graph: 0.67 m from the fault-free run
+        at 20 s with the 8 accepted repeats used, 0.047 m with them undone.)  A new reading or a reset forgets the copy; an
+        observer that cannot be copied (a user's) keeps the old behaviour."""
+        rep = self.gate.repeats
+        if reason == 'stale_y':
+            if self._frozen is not None:
+                obs, us = self._frozen
+                self._frozen = None
+                self.obs = obs
+                for u in us:
+                    obs.update(NAN2, u)
+                faults.append('stale_rollback')
+                notes.append(f'the {len(us)} repeats of this reading used before it were undone: '
+                             'predicted through them')
+        elif accept and started and not reinit and rep >= 2:
+            if self._frozen is None and rep == 2:
+                try:
+                    self._frozen = (copy.deepcopy(self.obs), [])
+                except (TypeError, copy.Error):
+                    pass                     # not copyable: the repeats stay used (the gate still rejects)
+            if self._frozen is not None:
+                self._frozen[1].append(u_prev)
+        else:                                # a new reading, a rejection of another kind, a restart
+            self._frozen = None
 
     def _applied(self, t_ns, started, u_prev, faults, notes) -> float:
         """u(k-1) as the actuator applied it (ActuatorGuard); a limited or non-finite command is said."""
