@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import struct
 import zlib
 from pathlib import Path
 from typing import Dict, Iterable, Iterator, List, Optional, Tuple
@@ -132,8 +133,6 @@ def _chunk_records(chunk) -> list:
 def _short_read_at_end(f, e: BaseException) -> bool:
     """A struct error from a read that reached the end of the file: the file ends inside a
     record's opcode and length (fewer than 9 bytes), which the library does not call EndOfFile."""
-    import struct
-
     if not isinstance(e, struct.error):
         return False
     here = f.tell()
