@@ -184,3 +184,48 @@ def test_issue24_targets_on_known_rows():
     assert p["calm.model_errors"] is False and p["realtime"] is True
     md = markdown(summarise(plan, rows))
     assert "## Issue 24 targets" in md and "**not met**: 0.85x pid" in md
+
+
+def test_another_sea_for_the_wave_rows():
+    """--hs / --beta: the wave rows run (and are designed for) that sea; calm rows unchanged."""
+    from auv_dive_msgs_py.scenario.scenario import Scenario
+    from auv_dive_sim.campaign.scorecard_report import CASES_SEA, markdown
+
+    cs = parse_controllers("mpc-nmol,pid")
+    assert Scenario(case=2).Hs == CASES_SEA["Hs"] and Scenario(case=2).beta_deg == CASES_SEA["beta_deg"]
+    own = Plan(cs, [0, 1])
+    same = Plan(cs, [0, 1], sea={"Hs": 0.88, "beta_deg": None})
+    assert same.sea == {} and same.to_json()["fingerprint"] == own.to_json()["fingerprint"]
+    plan = Plan(cs, [0, 1], sea={"Hs": 1.5, "beta_deg": 90})
+    assert plan.to_json()["fingerprint"] != own.to_json()["fingerprint"]
+    for r in plan.runs:
+        sc = Scenario(**r["kwargs"])
+        if r["row"] in ("case2", "case3"):
+            assert (sc.Hs, sc.beta_deg) == (1.5, 90.0)
+        else:
+            assert "Hs" not in r["kwargs"] and sc.case == 1
+    waves = Scenario(**next(r["kwargs"] for r in plan.runs if r["label"] == "mpc-nmol" and r["row"] == "case3"))
+    assert (waves.observer, waves.disturbance) == ("kf-wave", "forecast")
+    rows = {f"{lb}{row}{s}": {"id": f"{lb}{row}{s}", "label": lb, "row": row, "seed": s, "status": "ok", RMS: 0.2}
+            for lb in ("mpc-nmol", "pid") for row in ("case2", "case3") for s in (0, 1)}
+    md = markdown(summarise(plan, rows))
+    assert "in the sea Hs 1.5 m, heading 90 deg (`--hs` / `--beta`" in md
+    assert "in the sea Hs 0.88 m, heading 45 deg (the cases' own)" in markdown(summarise(own, rows))
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("--hs", "0"), "--hs must be > 0"),
+    (("--hs", "nan"), "--hs must be > 0"),
+    (("--beta", "inf"), "--beta must be finite"),
+])
+def test_bad_sea_exits_2(tmp_path, args, needle):
+    assert_bad_input(run_cli("scorecard", "--controllers", "pid", *args, "--out", tmp_path / "sc"), needle)
+    assert not (tmp_path / "sc").exists()
+
+
+def test_bound_refused_in_another_sea(tmp_path):
+    p = tmp_path / "b.csv"
+    p.write_text("case,seed,depth_rms_after_30s_m\n2,0,0.1\n")
+    assert_bad_input(run_cli("scorecard", "--controllers", "pid", "--seeds", "0", "--hs", "1.5", "--bound", p,
+                             "--out", tmp_path / "sc"), "the clairvoyant bound")
+    assert not (tmp_path / "sc" / "rows").exists()

@@ -190,7 +190,7 @@ GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 
 #: The default loop in waves with the kf-wave observer's load forecast (``for_sea`` with
 #: forecast; issue 24, docs/controller_design.md): GUIDED with the depth-rate guidance gain
-#: 1.2 rad per m/s and no pitch rows in the QP.  Why 1.2: Case 2 / 3 seeds 0-19 depth RMS
+#: 1.2 rad per m/s, no pitch rows in the QP and two moves of 1 s.  Why 1.2 (with 1.5 s moves): Case 2 / 3 seeds 0-19 depth RMS
 #: after 30 s 0.205 / 0.202 m with 0.6, 0.199 / 0.196 with 0.9, 0.200 / 0.192 with 1.2,
 #: 0.208 / 0.192 with 1.6; with model errors in waves (seeds 0-9) 1.2 against 0.6: -9 N with
 #: fin x0.5 0.346 / 0.248 against 0.381 / 0.273 m, fin x0.25 0.392 / 0.336 against 0.464 /
@@ -199,7 +199,15 @@ GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 #: largest pitch in 1,000 seas is 57 deg), and each such step leaves the fast path for the full
 #: QP (about 1.7 ms); without the rows the same seeds give the same depth RMS to 1 mm and
 #: the median run's p99 step falls from 1.29 to 0.14 ms (Case 2 seeds 0-19).
-WAVES_FORECAST = dataclasses.replace(GUIDED, guidance_kzd=1.2, theta_min_rad=None, theta_max_rad=None)
+#: Why two moves of 1 s (move_block 10, was 15 as in DEFAULT; 2026-12-25, third session): the
+#: 1.5 s moves lagged the waves the faster the vehicle meets them.  In head seas (``--beta
+#: 180``, seeds 0-9) the PID was 19 % better in Case 2; move_block 20 / 15 / 10 / 8 gave 0.165 /
+#: 0.123 / 0.115 / 0.119 m (Case 2) and 0.135 / 0.120 / 0.108 / 0.111 m (Case 3), the PID 0.117 /
+#: 0.116.  In the cases' sea (seeds 0-19) 0.186 / 0.185 m against 0.200 / 0.192 m with 15, held out
+#: (1000-1019) 0.179 / 0.172 against 0.186 / 0.178; Np 40 / 80 with it: worse (0.547 / 0.221 m
+#: Case 2).  Nu 3 of 1 s was as good in head seas but leaves the two-move fast path (p99 1 ms).
+WAVES_FORECAST = dataclasses.replace(GUIDED, guidance_kzd=1.2, theta_min_rad=None, theta_max_rad=None,
+                                     move_block=10)
 
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT, "guided": GUIDED}
 

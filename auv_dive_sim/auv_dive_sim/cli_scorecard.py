@@ -17,7 +17,7 @@ def cmd_scorecard(args) -> int:
     controllers = parse_controllers(args.controllers)
     seeds = parse_seeds(args.seeds or "0-99")
     plan = Plan(controllers, seeds, parse_seeds_for(args.seeds_for, [c["label"] for c in controllers]),
-                duration=args.duration)
+                duration=args.duration, sea={"Hs": args.hs, "beta_deg": args.beta})
     if not args.quiet:
         per = plan.runs_per_controller()
         print("scorecard: " + ", ".join(f"{k} {v} runs" for k, v in per.items()), flush=True)
@@ -50,6 +50,10 @@ def add_parser(sub) -> None:
     sc.add_argument("--duration", type=float, default=60.0, help="seconds per run (default 60)")
     sc.add_argument("--bound", default=None, help="clairvoyant-bound CSV (case,seed,depth_rms_after_30s_m,...): "
                                                   "each controller's ratio to it")
+    sc.add_argument("--hs", type=float, default=None,
+                    help="the wave rows' significant wave height, m (default the cases' 0.88); also their design sea")
+    sc.add_argument("--beta", type=float, default=None,
+                    help="the wave rows' heading, deg (default the cases' 45; 0 following, 90 beam, 180 head)")
     sc.add_argument("--workers", type=int, default=None, help="parallel runs (default: all cores)")
     sc.add_argument("--engine", default=None, help="local|ray (default local)")
     sc.add_argument("--ray-address", default=None, dest="ray_address")

@@ -2,8 +2,11 @@
 
     auv-dive scorecard --controllers mpc-nmol,pid,lqr-i --seeds 0-99 --out DIR
                        [--seeds-for nmpc=0-4] [--engine local|ray] [--workers N] [--bound CSV]
+                       [--hs H] [--beta DEG]
 
-Rows (``ROWS``): Case 2 and Case 3 over the seeds (the wave sea of each seed); calm
+Rows (``ROWS``): Case 2 and Case 3 over the seeds (the wave sea of each seed: the cases'
+Hs 0.88 m, heading 45 deg, or another sea with ``--hs`` / ``--beta``, which is then also
+the sea each run is designed for, as in ``auv-dive simulate``); calm
 Case 1 nominal, buoyancy +9 / -9 N, fin lift x0.5 / x2, Munk moment x0.25 / x1.5
 (M_uw = 6 / 36 of 24), sensor noise (seed 0 each: one run, the same for every
 controller).  A controller is a registry name (``mpc-nmol``, ``pid``, ``MODULE:FACTORY``,
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
 
@@ -32,7 +36,7 @@ from auv_dive_msgs_py.scenario.scenario import Scenario
 
 from . import codestamp, engines
 from .run import _write_json, load_rows, make_row, open_campaign_dir
-from .scorecard_report import CALM_ROWS, ROWS, WAVE_ROWS, read_bound, write_report  # noqa: F401 - the rows, here too
+from .scorecard_report import CALM_ROWS, CASES_SEA, ROWS, WAVE_ROWS, read_bound, write_report  # noqa: F401 - the rows, here too
 from .spec import parse_seeds
 
 SCHEMA = "auv-dive-scorecard/1"
@@ -83,6 +87,26 @@ def parse_seeds_for(items, labels) -> dict:
     return out
 
 
+def parse_sea(sea: dict | None) -> dict:
+    """``{"Hs": m, "beta_deg": deg}`` (either may be missing or None) -> the fields that differ
+    from the cases' sea, validated; {} for the cases' own sea (the plan's fingerprint, and so
+    the resume of an older scorecard, is unchanged then)."""
+    out = {}
+    for key, flag in (("Hs", "--hs"), ("beta_deg", "--beta")):
+        v = (sea or {}).get(key)
+        if v is None:
+            continue
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise BadInput(f"{flag} must be a number, got {v!r}") from None
+        if not math.isfinite(v) or (key == "Hs" and v <= 0):
+            raise BadInput(f"{flag} must be {'> 0 (the wave rows need waves)' if key == 'Hs' else 'finite'}, got {v!r}")
+        if v != CASES_SEA[key]:
+            out[key] = v
+    return out
+
+
 def _safe(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", label)
 
@@ -91,15 +115,16 @@ class Plan:
     """The runs of a scorecard: (id, controller label, row, seed, Scenario kwargs)."""
 
     def __init__(self, controllers: list, seeds: list, seeds_for: dict | None = None,
-                 duration: float = 60.0):
+                 duration: float = 60.0, sea: dict | None = None):
         self.controllers, self.seeds, self.seeds_for = controllers, list(seeds), dict(seeds_for or {})
         self.duration = float(duration)
+        self.sea = parse_sea(sea)
         self.runs = []
         for c in controllers:
             ctl = {k: v for k, v in c.items() if k != "label"}
             for row, _, fields, waves in ROWS:
                 for s in (self.seeds_of(c["label"]) if waves else [0]):
-                    kw = {**fields, **ctl, "seed": s, "duration": self.duration}
+                    kw = {**fields, **(self.sea if waves else {}), **ctl, "seed": s, "duration": self.duration}
                     rid = f"{_safe(c['label'])}__{row}__{s:03d}"
                     self.runs.append({"id": rid, "label": c["label"], "row": row, "seed": s, "kwargs": kw})
         for r in self.runs:
@@ -114,6 +139,7 @@ class Plan:
     def to_json(self) -> dict:
         d = {"schema": SCHEMA, "controllers": self.controllers, "seeds": self.seeds,
              "seeds_for": self.seeds_for, "duration": self.duration,
+             **({"sea": self.sea} if self.sea else {}),
              "rows": [{"id": r, "description": dsc, "scenario": f, "over_seeds": w} for r, dsc, f, w in ROWS]}
         d["fingerprint"] = hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
         d["runs_per_controller"] = self.runs_per_controller()
@@ -134,6 +160,9 @@ def run_scorecard(plan: Plan, out: str, *, workers: int | None = None, engine: s
         raise BadInput(f"unknown engine {engine!r} (choose from {', '.join(engines.ENGINES)})")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise BadInput(f"--workers must be an integer >= 1, got {workers!r}")
+    if bound and plan.sea:
+        raise BadInput("--bound: the clairvoyant bound (auv-dive bound) is for the cases' own sea "
+                       "(Hs 0.88 m, heading 45 deg); drop --bound or --hs / --beta")
     bound_rows = read_bound(bound) if bound else None      # a bad CSV fails before any run
     out = os.path.abspath(out)
     _prepare(out, plan)

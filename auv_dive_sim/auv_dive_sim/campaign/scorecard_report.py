@@ -33,6 +33,8 @@ CALM_METRICS = ("depth.settling_time_s", "depth.overshoot_m", "depth.final_error
 CSV_COLUMNS = tuple(dict.fromkeys(("id", "label", "row", "seed", "controller", "tuning", "status", "error",
                                    "wall_s", "cpu_s", *WAVE_METRICS, *CALM_METRICS)))
 BOUND_CASE = {"case2": 2, "case3": 3}
+#: The wave rows' sea without ``--hs`` / ``--beta``: Scenario's (SPEC, Cases 2 and 3).
+CASES_SEA = {"Hs": 0.88, "beta_deg": 45.0}
 #: (row id, description, Scenario fields, over the seeds?)
 ROWS = (
     ("case2", "Case 2: waves, dive 0 -> 5 m", {"case": 2}, True),
@@ -105,7 +107,8 @@ def summarise(plan, rows: dict, bound: dict | None = None) -> dict:
          "finished": {lb: sum(1 for r in ok if r["label"] == lb) for lb in labels},
          "errors": sorted(({"id": r["id"], "error": r.get("error", "")} for r in rows.values()
                            if r.get("status") != "ok"), key=lambda e: e["id"]),
-         "wave": {}, "paired": {}, "calm": {}, "bound": {}}
+         "wave": {}, "paired": {}, "calm": {}, "bound": {},
+         "sea": {**CASES_SEA, **plan.sea}, "sea_is_cases": not plan.sea}
     first = labels[0]
     s["wave_seeds_done"] = {lb: sorted(set.intersection(*(set(by.get((lb, row), {})) for row in ("case2", "case3"))))
                             for lb in labels}
@@ -179,7 +182,10 @@ def markdown(s: dict) -> str:
     labels, first = s["controllers"], s["controllers"][0]
     seeds = s["seeds"]
     L = ["# Controller scorecard", "",
-         f"Wave rows over seeds {_seed_text(seeds)}; every run {s['duration_s']:g} s; "
+         f"Wave rows over seeds {_seed_text(seeds)}, in the sea Hs {s['sea']['Hs']:g} m, heading "
+         f"{s['sea']['beta_deg']:g} deg ("
+         + ("the cases' own" if s["sea_is_cases"] else "`--hs` / `--beta`: not the cases' 0.88 m, 45 deg; "
+            "each run is designed for it, as `auv-dive simulate --hs --beta`") + f"); every run {s['duration_s']:g} s; "
          + "".join(f"{lb}: seeds {_seed_text(v)}; " for lb, v in s["seeds_for"].items())
          + "calm rows one run each (seed 0).  Runs per controller: "
          + ", ".join(f"{lb} {s['finished'][lb]}/{s['runs_per_controller'][lb]}" for lb in labels) + ".",
@@ -224,6 +230,8 @@ def markdown(s: dict) -> str:
                      f"{_g(m['elevator.max_cmd_rate_deg_s'], '{:.2f}')} | {_g(m['elevator.max_abs_deg'], '{:.2f}')} | "
                      f"{_g(m[HELD])} | {_g(m['constraint_violations'], '{:.0f}')} |")
     L.append("")
+    if not s["sea_is_cases"] and s.get("targets"):
+        L += ["Issue 24 states its targets for the cases' own sea; below they are measured in this one.", ""]
     L += targets.markdown(s.get("targets"))
     if s["errors"]:
         L += ["## Failed runs", "", "| id | error |", "|---|---|"]
