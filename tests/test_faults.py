@@ -193,9 +193,15 @@ def test_kill_controller_restarts_and_takes_over_the_held_command(tmp_path):
     assert len(rs) == 1
     k0, d = rs[0]
     assert k0 <= max(held) + 1 and "the command the sim holds" in d["message"], (k0, sorted(held), d)
-    # the restarted controller starts from the held command: its first move is within the rate limit
+    # the restarted controller starts from the command the sim held when it started: its first move
+    # is within the rate limit.  The sim can time out again after the restart (a new node's first
+    # answers are slow) and then holds the new controller's command (seen once: held 4 rate steps
+    # above the first answer at max(held) > k0), so compare with the held value of the last sample
+    # before k0, the one the restarted node was told.
     step = TUNINGS["default"].rate_max_rad_s * 0.01
-    assert abs(cmd[k0] - held[max(held)]) <= step * (1 + 1e-9)
+    before = [k for k in held if k < k0]
+    assert before, (k0, sorted(held))
+    assert abs(cmd[k0] - held[max(before)]) <= step * (1 + 1e-9), (k0, held, cmd[k0])
     assert all(k in cmd for k in range(max(held) + 1, 400))   # answering again, every step
     assert not list(B.read_messages(bag, topics=["/foreign" + C.ELEVATOR_CMD]))
     vals = np.array(list(cmd.values()))
