@@ -161,8 +161,8 @@ def run_scorecard(plan: Plan, out: str, *, workers: int | None = None, engine: s
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise BadInput(f"--workers must be an integer >= 1, got {workers!r}")
     if bound and plan.sea:
-        raise BadInput("--bound: the clairvoyant bound (auv-dive bound) is for the cases' own sea "
-                       "(Hs 0.88 m, heading 45 deg); drop --bound or --hs / --beta")
+        raise BadInput(f"--bound: the clairvoyant bound (auv-dive bound) is for the cases' own sea "
+                       f"(Hs {CASES_SEA['Hs']:g} m, heading {CASES_SEA['beta_deg']:g} deg); drop --bound or --hs / --beta")
     bound_rows = read_bound(bound) if bound else None      # a bad CSV fails before any run
     out = os.path.abspath(out)
     _prepare(out, plan)

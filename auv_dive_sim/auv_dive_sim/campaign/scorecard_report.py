@@ -15,6 +15,7 @@ column, ``targets.py`` checks issue 24's targets against it.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -22,6 +23,7 @@ import os
 import numpy as np
 
 from auv_dive_msgs_py.scenario.errors import BadInput
+from auv_dive_msgs_py.scenario.scenario import Scenario
 
 from . import targets
 from .stats import bootstrap_ci
@@ -33,8 +35,8 @@ CALM_METRICS = ("depth.settling_time_s", "depth.overshoot_m", "depth.final_error
 CSV_COLUMNS = tuple(dict.fromkeys(("id", "label", "row", "seed", "controller", "tuning", "status", "error",
                                    "wall_s", "cpu_s", *WAVE_METRICS, *CALM_METRICS)))
 BOUND_CASE = {"case2": 2, "case3": 3}
-#: The wave rows' sea without ``--hs`` / ``--beta``: Scenario's (SPEC, Cases 2 and 3).
-CASES_SEA = {"Hs": 0.88, "beta_deg": 45.0}
+#: The wave rows' sea without ``--hs`` / ``--beta``: Scenario's defaults (SPEC, Cases 2 and 3).
+CASES_SEA = {f.name: float(f.default) for f in dataclasses.fields(Scenario) if f.name in ("Hs", "beta_deg")}
 #: (row id, description, Scenario fields, over the seeds?)
 ROWS = (
     ("case2", "Case 2: waves, dive 0 -> 5 m", {"case": 2}, True),
@@ -144,8 +146,6 @@ def summarise(plan, rows: dict, bound: dict | None = None) -> dict:
 def _loops(plan) -> dict:
     """{label: {"waves": "OBSERVER[ + forecast]", "calm": ...}}: the observer each column ran
     (the ``auto`` default resolves per sea, ``Scenario.resolve_loop``)."""
-    from auv_dive_msgs_py.scenario.scenario import Scenario
-
     out = {}
     for r in plan.runs:
         where = "waves" if r["row"] in ("case2", "case3") else "calm"
@@ -184,8 +184,9 @@ def markdown(s: dict) -> str:
     L = ["# Controller scorecard", "",
          f"Wave rows over seeds {_seed_text(seeds)}, in the sea Hs {s['sea']['Hs']:g} m, heading "
          f"{s['sea']['beta_deg']:g} deg ("
-         + ("the cases' own" if s["sea_is_cases"] else "`--hs` / `--beta`: not the cases' 0.88 m, 45 deg; "
-            "each run is designed for it, as `auv-dive simulate --hs --beta`") + f"); every run {s['duration_s']:g} s; "
+         + ("the cases' own" if s["sea_is_cases"] else f"`--hs` / `--beta`: not the cases' {CASES_SEA['Hs']:g} m, "
+            f"{CASES_SEA['beta_deg']:g} deg; each run is designed for it, as `auv-dive simulate --hs --beta`")
+         + f"); every run {s['duration_s']:g} s; "
          + "".join(f"{lb}: seeds {_seed_text(v)}; " for lb, v in s["seeds_for"].items())
          + "calm rows one run each (seed 0).  Runs per controller: "
          + ", ".join(f"{lb} {s['finished'][lb]}/{s['runs_per_controller'][lb]}" for lb in labels) + ".",
