@@ -144,33 +144,32 @@ def test_kf_wave_forecast_surface_gate_keeps_seed_23():
     assert m["depth"]["max_abs_after_40s_m"] < 1.0
 
 
-def _head_sea_case3_rms(seeds, **overrides):
-    """Mean depth RMS after 30 s of the default loop, Case 3 in head seas (beta 180 deg)."""
+def _head_sea_case3_rms(monkeypatch, seeds, **overrides):
+    """Mean depth RMS after 30 s of the default loop, Case 3 in head seas (beta 180 deg), with
+    MPC options ``overrides`` (through the runner's builder, so the load hook is wired as usual)."""
     import auv_dive_mpc
     from auv_dive_msgs_py.scenario.scenario import Scenario
     from auv_dive_sim import simulate
 
     build = auv_dive_mpc.build_controller
     out = []
-    try:
-        auv_dive_mpc.build_controller = lambda sc, *a, **kw: build(sc, *a, **{**kw, **overrides})
+    with monkeypatch.context() as m:
+        m.setattr(auv_dive_mpc, "build_controller", lambda sc, *a, **kw: build(sc, *a, **{**kw, **overrides}))
         for seed in seeds:
             log = simulate(Scenario(case=3, seed=seed, beta_deg=180.0))
             t, e = log.t, log.x[:, 2] - 5.0
             out.append(float(np.sqrt(np.mean(e[t >= 30.0] ** 2))))
-    finally:
-        auv_dive_mpc.build_controller = build
     return float(np.mean(out))
 
 
 @pytest.mark.slow
-def test_head_seas_one_second_moves():
+def test_head_seas_one_second_moves(monkeypatch):
     """The default in waves plans two 1 s moves (tuning.WAVES_FORECAST, move_block 10): in head
     seas the 1.5 s moves lagged the waves (docs/controller_design.md, third 2026-12-25 session)."""
     from auv_dive_mpc.tuning import WAVES_FORECAST
 
     assert WAVES_FORECAST.move_block == 10 and WAVES_FORECAST.Nu == 2
-    now = _head_sea_case3_rms((0, 1, 2))
-    before = _head_sea_case3_rms((0, 1, 2), move_block=15)
+    now = _head_sea_case3_rms(monkeypatch, (0, 1, 2))
+    before = _head_sea_case3_rms(monkeypatch, (0, 1, 2), move_block=15)
     assert now <= 0.092                  # measured 0.0875 m (+5 %)
     assert now <= 0.9 * before           # measured 0.0875 against 0.110 m with 1.5 s moves

@@ -190,7 +190,8 @@ GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 
 #: The default loop in waves with the kf-wave observer's load forecast (``for_sea`` with
 #: forecast; issue 24, docs/controller_design.md): GUIDED with the depth-rate guidance gain
-#: 1.2 rad per m/s, no pitch rows in the QP and two moves of 1 s.  Why 1.2 (with 1.5 s moves): Case 2 / 3 seeds 0-19 depth RMS
+#: 1.2 rad per m/s, no pitch rows in the QP and two moves of 1 s.  Why 1.2 (with 1.5 s
+#: moves): Case 2 / 3 seeds 0-19 depth RMS
 #: after 30 s 0.205 / 0.202 m with 0.6, 0.199 / 0.196 with 0.9, 0.200 / 0.192 with 1.2,
 #: 0.208 / 0.192 with 1.6; with model errors in waves (seeds 0-9) 1.2 against 0.6: -9 N with
 #: fin x0.5 0.346 / 0.248 against 0.381 / 0.273 m, fin x0.25 0.392 / 0.336 against 0.464 /

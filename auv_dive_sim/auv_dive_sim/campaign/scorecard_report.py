@@ -148,7 +148,7 @@ def _loops(plan) -> dict:
     (the ``auto`` default resolves per sea, ``Scenario.resolve_loop``)."""
     out = {}
     for r in plan.runs:
-        where = "waves" if r["row"] in ("case2", "case3") else "calm"
+        where = "waves" if r["row"] in WAVE_ROWS else "calm"
         if where not in out.setdefault(r["label"], {}):
             sc = Scenario(**r["kwargs"])
             out[r["label"]][where] = sc.observer + (" + forecast" if sc.forecast_on else "")
