@@ -36,9 +36,11 @@ I_BAND = 1.0
 class DepthGuidance:
     """theta_d of the module doc; ``reset`` forgets the filter and the integral."""
 
-    def __init__(self, Ts: float, k_z: float, k_zd: float, tau: float, theta_max: float, k_i: float = 0.0):
+    def __init__(self, Ts: float, k_z: float, k_zd: float, tau: float, theta_max: float, k_i: float = 0.0,
+                 depth_band: float = 0.0):
         self.Ts, self.k_z, self.k_zd, self.theta_max = float(Ts), float(k_z), float(k_zd), float(theta_max)
         self.k_i = float(k_i)
+        self.depth_band = float(depth_band)
         self.alpha = self.Ts / (float(tau) + self.Ts)
         self.reset()
 
@@ -46,6 +48,7 @@ class DepthGuidance:
         self.z_prev = None
         self.zdot = 0.0
         self.I = 0.0
+        self.captured_ref = None     # z_ref at the last sample within depth_band (None: not captured)
 
     def forget_history(self) -> None:
         """Samples were missed: the next difference would span them."""
@@ -57,7 +60,18 @@ class DepthGuidance:
             self.zdot += self.alpha * ((z_hat - zp) / self.Ts - self.zdot)
         self.z_prev = z_hat
         e = z_ref - z_hat
-        th = -self.k_z * e - self.k_i * self.I + self.k_zd * self.zdot
+        eb = self.depth_band
+        if eb > 0.0:                 # depth hold engaged at capture (module doc)
+            if -eb < e < eb:
+                self.captured_ref = z_ref
+            cr = self.captured_ref
+            if cr is not None and abs(z_ref - cr) <= eb:
+                ez = eb if e > eb else (-eb if e < -eb else e)
+            else:
+                ez = 0.0
+        else:
+            ez = e
+        th = -self.k_z * ez - self.k_i * self.I + self.k_zd * self.zdot
         m = self.theta_max
         if -m < th < m:
             if self.k_i > 0.0 and abs(e) < I_BAND:

@@ -117,7 +117,7 @@ class MpcNmol(ControllerBase):
 
             self.guidance = DepthGuidance(self.Ts, config.guidance_kz, config.guidance_kzd,
                                           config.guidance_tau, config.guidance_theta_max_rad,
-                                          config.guidance_ki)
+                                          config.guidance_ki, config.guidance_depth_band)
         # F^ scales B in the prediction; the estimation side sends it (set_fin_gain)
         self.fin_on = bool(config.fin_estimate)
 

@@ -58,7 +58,9 @@ class MpcConfig:
                  MPC tracks is theta_s + sat(-kz (z_ref - z^) + kzd zdot_f,
                  +-theta_max), zdot_f the rate of z^ filtered over guidance_tau s;
                  guidance_kz = guidance_kzd = 0: off (the reference as given);
-                 guidance_ki (rad/(m s)) a depth integral in it
+                 guidance_ki (rad/(m s)) a depth integral in it;
+                 guidance_depth_band (m) > 0: the kz term is a depth hold engaged at
+                 capture, -kz sat(e, +-band), on once |e| < band (0: always on, unsaturated)
     bias_tau     time constant (s) of a low-pass on the offset-free bias b^ before
                  the MPC uses it (guidance.BiasLowPass; 0: none)
     exact_fallback  a QP Hildreth cannot decide (E's condition number above
@@ -96,6 +98,7 @@ class MpcConfig:
     guidance_kzd: float = 0.0
     guidance_tau: float = 0.5
     guidance_theta_max_rad: float = math.radians(30.0)
+    guidance_depth_band: float = 0.0
     bias_tau: float = 0.0
 
     def __post_init__(self):
@@ -110,7 +113,8 @@ class MpcConfig:
             object.__setattr__(self, name, as_number(name, getattr(self, name), positive=True))
         if self.Tp is not None:
             object.__setattr__(self, "Tp", as_number("Tp", self.Tp, positive=True))
-        for name in ("guidance_kz", "guidance_ki", "guidance_kzd", "guidance_tau", "bias_tau"):
+        for name in ("guidance_kz", "guidance_ki", "guidance_kzd", "guidance_tau", "guidance_depth_band",
+                     "bias_tau"):
             object.__setattr__(self, name, as_number(name, getattr(self, name), nonneg=True))
         object.__setattr__(self, "guidance_theta_max_rad",
                            as_number("guidance_theta_max_rad", self.guidance_theta_max_rad, positive=True))
@@ -190,7 +194,8 @@ GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 
 #: The default loop in waves with the kf-wave observer's load forecast (``for_sea`` with
 #: forecast; issue 24, docs/controller_design.md): GUIDED with the depth-rate guidance gain
-#: 1.2 rad per m/s, no pitch rows in the QP and two moves of 1 s.  Why 1.2 (with 1.5 s
+#: 1.2 rad per m/s, no pitch rows in the QP, two moves of 1 s and a depth hold engaged at
+#: capture.  Why 1.2 (with 1.5 s
 #: moves): Case 2 / 3 seeds 0-19 depth RMS
 #: after 30 s 0.205 / 0.202 m with 0.6, 0.199 / 0.196 with 0.9, 0.200 / 0.192 with 1.2,
 #: 0.208 / 0.192 with 1.6; with model errors in waves (seeds 0-9) 1.2 against 0.6: -9 N with
@@ -207,8 +212,17 @@ GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 #: 0.116.  In the cases' sea (seeds 0-19) 0.186 / 0.185 m against 0.200 / 0.192 m with 15, held out
 #: (1000-1019) 0.179 / 0.172 against 0.186 / 0.178; Np 40 / 80 with it: worse (0.547 / 0.221 m
 #: Case 2).  Nu 3 of 1 s was as good in head seas but leaves the two-move fast path (p99 1 ms).
+#: Why a depth hold at capture (guidance_kz 0.8 rad/m within a 0.3 m band, so at most 14 deg
+#: of pitch; 2026-12-25, fourth session): the MPC's depth weight is small, so a slow depth error
+#: stayed (a tenth of the mean square after 30 s was the mean, Case 2 / 3 seeds 0-9).  The
+#: term always on (no band) took 0.186 / 0.185 to 0.175 / 0.173 m (kz 0.5, seeds 0-19) but
+#: steepened the dive (max pitch 31 -> 39 deg mean); saturated but on from the start, 0.187 m
+#: and a sea 1.67 m off on seeds 20-59; engaged at capture: 0.173 / 0.170 against 0.193 / 0.191 m
+#: there, the dive unchanged (the same max pitch).  Cost: with the fin lift x0.25 in waves
+#: (seeds 0-9) 0.480 / 0.461 against 0.399 / 0.324 m (a slow depth oscillation: the pitch loop
+#: is four times weaker than the MPC's model where F^ has not seen it).
 WAVES_FORECAST = dataclasses.replace(GUIDED, guidance_kzd=1.2, theta_min_rad=None, theta_max_rad=None,
-                                     move_block=10)
+                                     move_block=10, guidance_kz=0.8, guidance_depth_band=0.3)
 
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT, "guided": GUIDED}
 
