@@ -67,6 +67,28 @@ def test_bad_guidance_options(bad):
         MpcConfig(**bad)
 
 
+def test_depth_hold_engages_at_capture():
+    """guidance_depth_band: no depth term during the dive, -kz sat(e) once within the band,
+    off again for a new target until the next capture (guidance.py)."""
+    kz, band = 0.8, 0.3
+    g = DepthGuidance(0.01, kz, 0.0, 0.5, math.radians(30.0), depth_band=band)
+    assert g.theta_d(0.0, 5.0) == 0.0                    # 5 m above: the dive is the MPC's
+    assert g.theta_d(4.0, 5.0) == 0.0                    # 1 m above, not captured yet
+    assert g.theta_d(4.8, 5.0) == pytest.approx(-kz * 0.2)   # captured
+    assert g.theta_d(4.0, 5.0) == pytest.approx(-kz * band)  # held, saturated at kz band
+    assert g.theta_d(6.0, 5.0) == pytest.approx(kz * band)   # below: nose up
+    assert g.theta_d(4.0, 8.0) == 0.0                    # a new target 3 m away: off ...
+    assert g.theta_d(7.9, 8.0) == pytest.approx(-kz * 0.1)   # ... until captured there
+    g.reset()
+    assert g.captured_ref is None and g.theta_d(4.0, 5.0) == 0.0
+    # a ramped reference followed within the band stays captured (the capture moves with it)
+    g = DepthGuidance(0.01, kz, 0.0, 0.5, math.radians(30.0), depth_band=band)
+    th = [g.theta_d(0.1 + 0.002 * k, 0.2 + 0.002 * k) for k in range(500)]
+    assert th[-1] == pytest.approx(-kz * 0.1)
+    with pytest.raises(BadInput):
+        MpcConfig(guidance_depth_band=-0.1)
+
+
 def test_guidance_shifts_the_pitch_reference_only_while_moving():
     """At rest (z^ constant) the guided MPC gives the unguided command bit for bit."""
     from auv_dive_msgs_py.vehicle.model import get_model
@@ -144,9 +166,10 @@ def test_kf_wave_forecast_surface_gate_keeps_seed_23():
     assert m["depth"]["max_abs_after_40s_m"] < 1.0
 
 
-def _head_sea_case3_rms(monkeypatch, seeds, **overrides):
-    """Mean depth RMS after 30 s of the default loop, Case 3 in head seas (beta 180 deg), with
-    MPC options ``overrides`` (through the runner's builder, so the load hook is wired as usual)."""
+def _case3_rms(monkeypatch, seeds, sea=None, **overrides):
+    """Mean depth RMS after 30 s of the default loop, Case 3 (in the cases' sea, or with the
+    Scenario fields ``sea``, e.g. head seas), with MPC options ``overrides`` (through the
+    runner's builder, so the load hook is wired as usual)."""
     import auv_dive_mpc
     from auv_dive_msgs_py.scenario.scenario import Scenario
     from auv_dive_sim import simulate
@@ -156,7 +179,7 @@ def _head_sea_case3_rms(monkeypatch, seeds, **overrides):
     with monkeypatch.context() as m:
         m.setattr(auv_dive_mpc, "build_controller", lambda sc, *a, **kw: build(sc, *a, **{**kw, **overrides}))
         for seed in seeds:
-            log = simulate(Scenario(case=3, seed=seed, beta_deg=180.0))
+            log = simulate(Scenario(case=3, seed=seed, **(sea or {})))
             t, e = log.t, log.x[:, 2] - 5.0
             out.append(float(np.sqrt(np.mean(e[t >= 30.0] ** 2))))
     return float(np.mean(out))
@@ -169,7 +192,22 @@ def test_head_seas_one_second_moves(monkeypatch):
     from auv_dive_mpc.tuning import WAVES_FORECAST
 
     assert WAVES_FORECAST.move_block == 10 and WAVES_FORECAST.Nu == 2
-    now = _head_sea_case3_rms(monkeypatch, (0, 1, 2))
-    before = _head_sea_case3_rms(monkeypatch, (0, 1, 2), move_block=15)
+    head = {"beta_deg": 180.0}
+    now = _case3_rms(monkeypatch, (0, 1, 2), head)
+    before = _case3_rms(monkeypatch, (0, 1, 2), head, move_block=15)
     assert now <= 0.092                  # measured 0.0875 m (+5 %)
     assert now <= 0.9 * before           # measured 0.0875 against 0.110 m with 1.5 s moves
+
+
+@pytest.mark.slow
+def test_depth_hold_at_capture_in_waves(monkeypatch):
+    """The default in waves holds depth once captured (tuning.WAVES_FORECAST: guidance_kz 0.8
+    rad/m within 0.3 m; docs/controller_design.md, fourth 2026-12-25 session)."""
+    from auv_dive_mpc.tuning import WAVES_FORECAST
+
+    assert (WAVES_FORECAST.guidance_kz, WAVES_FORECAST.guidance_depth_band) == (0.8, 0.3)
+    seeds = (20, 21, 22, 23)
+    now = _case3_rms(monkeypatch, seeds)
+    without = _case3_rms(monkeypatch, seeds, guidance_kz=0.0)
+    assert now <= 0.176                  # measured 0.167 m (+5 %)
+    assert now <= 0.92 * without         # measured 0.167 against 0.196 m without the hold
