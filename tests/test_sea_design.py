@@ -144,9 +144,10 @@ def test_kf_wave_bias_is_faster_in_waves(kw, rw):
 
 
 #: Case 2 seeds 1000-1002 (held out), depth RMS after 30 s of the default loop (kf-wave +
-#: forecast, WAVES_FORECAST), measured 0.1275 / 0.1964 / 0.2228 m (mean 0.182); the NROO loop
-#: 0.2069 / 0.2502 / 0.2612 m; the pid 0.1539 / 0.2166 / 0.2258 m (docs/scorecard/heldout/).
-DEFAULT_WAVE_FLOOR_1000_1002 = 0.191          # the measured mean + 5 %
+#: forecast, WAVES_FORECAST), measured 0.1116 / 0.1931 / 0.2167 m (mean 0.174; 0.182 before the
+#: depth hold at capture); the NROO loop 0.2070 / 0.2502 / 0.2613 m; the pid 0.1539 / 0.2167 /
+#: 0.2258 m (docs/scorecard/heldout/).
+DEFAULT_WAVE_FLOOR_1000_1002 = 0.183          # the measured mean + 5 %
 
 
 @pytest.mark.slow

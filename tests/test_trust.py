@@ -162,7 +162,7 @@ def test_kf_wave_forecast_surface_gate_keeps_seed_23():
 
     m = compute_metrics(simulate(Scenario(case=2, seed=23, duration=60, observer="kf-wave",
                                           disturbance="forecast")))
-    assert m["depth"]["rms_after_30s_m"] < 0.35          # measured 0.27 m
+    assert m["depth"]["rms_after_30s_m"] < 0.35          # measured 0.187 m (0.27 m when this test was written)
     assert m["depth"]["max_abs_after_40s_m"] < 1.0
 
 
@@ -195,8 +195,8 @@ def test_head_seas_one_second_moves(monkeypatch):
     head = {"beta_deg": 180.0}
     now = _case3_rms(monkeypatch, (0, 1, 2), head)
     before = _case3_rms(monkeypatch, (0, 1, 2), head, move_block=15)
-    assert now <= 0.092                  # measured 0.0875 m (+5 %)
-    assert now <= 0.9 * before           # measured 0.0875 against 0.110 m with 1.5 s moves
+    assert now <= 0.086                  # measured 0.082 m (+5 %; 0.0875 before the depth hold)
+    assert now <= 0.9 * before           # measured 0.082 against 0.101 m with 1.5 s moves
 
 
 @pytest.mark.slow
