@@ -126,8 +126,8 @@ def test_fault_run_commands_safe_and_depth_as_fault_free(fault_run):
     # Still under control after the faults (a loose bound that holds today) ...
     assert abs(z_final - z_free) <= 1.0, (z_final, z_free)
     # ... and the criterion: within 0.3 m of the fault-free run.  Measured with the
-    # default loop in waves (kf-wave + forecast): 0.019 m at 20 s with the 1 s moves (0.094 m with
-    # the 1.5 s moves, two runs); 0.53-0.60 m before
+    # default loop in waves (kf-wave + forecast): 0.090 m at 20 s with the depth hold at capture
+    # (0.019 m with the 1 s moves before it, 0.094 m with the 1.5 s moves, two runs); 0.53-0.60 m before
     # the observer session undid a frozen sensor's accepted repeats ('stale_rollback',
     # docs/reliability.md); the NROO loop 0.15-0.17 m.
     assert abs(z_final - z_free) <= 0.3, (z_final, z_free)

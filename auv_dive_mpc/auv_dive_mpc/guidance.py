@@ -34,7 +34,7 @@ I_BAND = 1.0
 
 
 class DepthGuidance:
-    """theta_d of the module doc; ``reset`` forgets the filter and the integral."""
+    """theta_d of the module doc; ``reset`` forgets the filter, the integral and the capture."""
 
     def __init__(self, Ts: float, k_z: float, k_zd: float, tau: float, theta_max: float, k_i: float = 0.0,
                  depth_band: float = 0.0):
