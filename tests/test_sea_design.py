@@ -73,7 +73,9 @@ def test_the_built_default_controller_follows_the_sea(case, observer, kzd):
     # the wave-forecast loop has no pitch rows in its QP; the others keep the printed +-90 deg
     assert (ctrl.output_bounds == []) is forecast
     # only the wave-forecast loop holds depth at capture (guidance.py, depth_band)
-    assert (ctrl.guidance is not None and ctrl.guidance.depth_band == 0.3 and ctrl.guidance.k_z == 0.8) is forecast
+    assert (ctrl.guidance is not None
+            and ctrl.guidance.depth_band == WAVES_FORECAST.guidance_depth_band > 0
+            and ctrl.guidance.k_z == WAVES_FORECAST.guidance_kz) is forecast
 
 
 def test_no_pitch_rows_config():

@@ -173,6 +173,7 @@ def _case3_rms(monkeypatch, seeds, sea=None, **overrides):
     import auv_dive_mpc
     from auv_dive_msgs_py.scenario.scenario import Scenario
     from auv_dive_sim import simulate
+    from auv_dive_sim.metrics import compute_metrics
 
     build = auv_dive_mpc.build_controller
     out = []
@@ -180,8 +181,7 @@ def _case3_rms(monkeypatch, seeds, sea=None, **overrides):
         m.setattr(auv_dive_mpc, "build_controller", lambda sc, *a, **kw: build(sc, *a, **{**kw, **overrides}))
         for seed in seeds:
             log = simulate(Scenario(case=3, seed=seed, **(sea or {})))
-            t, e = log.t, log.x[:, 2] - 5.0
-            out.append(float(np.sqrt(np.mean(e[t >= 30.0] ** 2))))
+            out.append(compute_metrics(log)["depth"]["rms_after_30s_m"])
     return float(np.mean(out))
 
 

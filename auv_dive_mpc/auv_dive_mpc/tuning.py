@@ -212,15 +212,11 @@ GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 #: 0.116.  In the cases' sea (seeds 0-19) 0.186 / 0.185 m against 0.200 / 0.192 m with 15, held out
 #: (1000-1019) 0.179 / 0.172 against 0.186 / 0.178; Np 40 / 80 with it: worse (0.547 / 0.221 m
 #: Case 2).  Nu 3 of 1 s was as good in head seas but leaves the two-move fast path (p99 1 ms).
-#: Why a depth hold at capture (guidance_kz 0.8 rad/m within a 0.3 m band, so at most 14 deg
-#: of pitch; 2026-12-25, fourth session): the MPC's depth weight is small, so a slow depth error
-#: stayed (a tenth of the mean square after 30 s was the mean, Case 2 / 3 seeds 0-9).  The
-#: term always on (no band) took 0.186 / 0.185 to 0.175 / 0.173 m (kz 0.5, seeds 0-19) but
-#: steepened the dive (max pitch 31 -> 39 deg mean); saturated but on from the start, 0.187 m
-#: and a sea 1.67 m off on seeds 20-59; engaged at capture: 0.173 / 0.170 against 0.193 / 0.191 m
-#: there, the dive unchanged (the same max pitch).  Cost: with the fin lift x0.25 in waves
-#: (seeds 0-9) 0.480 / 0.461 against 0.399 / 0.324 m (a slow depth oscillation: the pitch loop
-#: is four times weaker than the MPC's model where F^ has not seen it).
+#: Why a depth hold at capture (guidance_kz 0.8 rad/m within a 0.3 m band: at most 14 deg;
+#: fourth 2026-12-25 session): the MPC's small depth weight left a slow depth error.  On seeds
+#: 20-59 0.173 / 0.170 m against 0.193 / 0.191, the dive unchanged; always on it steepened the
+#: dive.  Cost: fin lift x0.25 in waves 0.480 / 0.461 against 0.399 / 0.324 m (seeds 0-9).
+#: The variants and the cards: docs/controller_design.md.
 WAVES_FORECAST = dataclasses.replace(GUIDED, guidance_kzd=1.2, theta_min_rad=None, theta_max_rad=None,
                                      move_block=10, guidance_kz=0.8, guidance_depth_band=0.3)
 
