@@ -56,6 +56,23 @@ def test_user_controller_called_every_step_and_applied_exactly(as_result):
         assert np.all(log.qp_iterations == 3)
 
 
+def test_the_loop_runs_with_the_start_up_heap_frozen():
+    """runtime/heap.py: the collector's passes do not walk the objects made before the loop (a
+    full pass inside a step cost 20-35 ms of its CPU time); after the run they are its again."""
+    import gc
+
+    seen = []
+
+    class Ctl:
+        def step(self, x, ref):
+            seen.append(gc.get_freeze_count())
+            return 0.0
+
+    before = gc.get_freeze_count()
+    simulate(Scenario(case=1, duration=0.05), controller=Ctl())
+    assert min(seen) > 1000 and gc.get_freeze_count() == before
+
+
 def test_plain_function_object_and_user_observer():
     class Obs:
         def __init__(self):

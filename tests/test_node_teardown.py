@@ -27,7 +27,7 @@ from conftest import isolated_env
 ENV = isolated_env()
 
 FAKE_NODE = r'''
-import sys, time
+import gc, sys, time
 from auv_dive_msgs_py.runtime.loop import node_main
 
 MODE = sys.argv[1]
@@ -37,7 +37,8 @@ class StandIn:
     """run/close/destroy_node as node_main calls them; MODE chooses where it hangs."""
 
     def run(self, stop):
-        print('running', flush=True)
+        # the start-up heap is out of the collector's passes (runtime/heap.py)
+        print('running frozen' if gc.get_freeze_count() > 1000 else 'running', flush=True)
         while not stop or MODE == 'stuck_in_run':
             time.sleep(0.01)
         return 0
@@ -87,7 +88,7 @@ def _finish(p, timeout):
 def test_sigusr1_writes_the_stacks_and_the_node_goes_on():
     p, line = _start('clean')
     try:
-        assert line.strip() == 'running'
+        assert line.strip() == 'running frozen'
         p.send_signal(signal.SIGUSR1)
         time.sleep(0.5)
         assert p.poll() is None      # still running after the dump

@@ -229,3 +229,49 @@ def test_bound_refused_in_another_sea(tmp_path):
     assert_bad_input(run_cli("scorecard", "--controllers", "pid", "--seeds", "0", "--hs", "1.5", "--bound", p,
                              "--out", tmp_path / "sc"), "the clairvoyant bound")
     assert not (tmp_path / "sc" / "rows").exists()
+
+
+def test_a_perturbed_plant_for_the_wave_rows():
+    """--fin-scale / --buoyancy-n / --plant-coeff: the wave rows run on that plant (the controllers
+    keep the design model); calm rows keep their own; the nominal values change nothing."""
+    from auv_dive_msgs_py.scenario.scenario import Scenario
+    from auv_dive_sim.campaign.scorecard_report import markdown
+
+    cs = parse_controllers("mpc-nmol,pid")
+    own = Plan(cs, [0, 1])
+    same = Plan(cs, [0, 1], plant={"fin_scale": 1.0, "buoyancy_n": 0.0, "plant_coeffs": None})
+    assert same.plant == {} and same.to_json()["fingerprint"] == own.to_json()["fingerprint"]
+    plan = Plan(cs, [0, 1], plant={"fin_scale": 0.25, "buoyancy_n": -9, "plant_coeffs": "M_uw=36"})
+    assert plan.plant == {"fin_scale": 0.25, "buoyancy_n": -9.0, "plant_coeffs": "M_uw=36.0"}
+    assert plan.to_json()["plant"] == plan.plant and plan.to_json()["fingerprint"] != own.to_json()["fingerprint"]
+    for r in plan.runs:
+        sc = Scenario(**r["kwargs"])
+        if r["row"] in ("case2", "case3"):
+            assert (sc.fin_scale, sc.buoyancy_n, sc.coeffs) == (0.25, -9.0, {"M_uw": 36.0})
+        else:
+            nominal = next(x for x in own.runs if x["id"] == r["id"])
+            assert r["kwargs"] == nominal["kwargs"]      # the calm rows' own perturbations, unchanged
+    rows = {f"{lb}{row}{s}": {"id": f"{lb}{row}{s}", "label": lb, "row": row, "seed": s, "status": "ok", RMS: 0.2}
+            for lb in ("mpc-nmol", "pid") for row in ("case2", "case3") for s in (0, 1)}
+    md = markdown(summarise(plan, rows))
+    assert "on a perturbed plant: fin lift x0.25, B - W -9 N, M_uw=36 (`--fin-scale`" in md
+    assert "perturbed plant" not in markdown(summarise(own, rows))
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("--fin-scale", "0"), "fin_scale"),
+    (("--buoyancy-n", "nan"), "buoyancy_n"),
+    (("--plant-coeff", "M_uw"), "NAME=VALUE"),
+    (("--plant-coeff", "X_uu=1"), "X_uu"),
+])
+def test_bad_plant_exits_2(tmp_path, args, needle):
+    assert_bad_input(run_cli("scorecard", "--controllers", "pid", *args, "--out", tmp_path / "sc"), needle)
+    assert not (tmp_path / "sc").exists()
+
+
+def test_bound_refused_on_a_perturbed_plant(tmp_path):
+    p = tmp_path / "b.csv"
+    p.write_text("case,seed,depth_rms_after_30s_m\n2,0,0.1\n")
+    assert_bad_input(run_cli("scorecard", "--controllers", "pid", "--seeds", "0", "--fin-scale", "0.5", "--bound", p,
+                             "--out", tmp_path / "sc"), "for the nominal plant")
+    assert not (tmp_path / "sc" / "rows").exists()

@@ -17,7 +17,9 @@ def cmd_scorecard(args) -> int:
     controllers = parse_controllers(args.controllers)
     seeds = parse_seeds(args.seeds or "0-99")
     plan = Plan(controllers, seeds, parse_seeds_for(args.seeds_for, [c["label"] for c in controllers]),
-                duration=args.duration, sea={"Hs": args.hs, "beta_deg": args.beta})
+                duration=args.duration, sea={"Hs": args.hs, "beta_deg": args.beta},
+                plant={"fin_scale": args.fin_scale, "buoyancy_n": args.buoyancy_n,
+                       "plant_coeffs": ",".join(args.plant_coeffs) if args.plant_coeffs else None})
     if not args.quiet:
         per = plan.runs_per_controller()
         print("scorecard: " + ", ".join(f"{k} {v} runs" for k, v in per.items()), flush=True)
@@ -54,6 +56,12 @@ def add_parser(sub) -> None:
                     help="the wave rows' significant wave height, m (default the cases' 0.88); also their design sea")
     sc.add_argument("--beta", type=float, default=None,
                     help="the wave rows' heading, deg (default the cases' 45; 0 following, 90 beam, 180 head)")
+    sc.add_argument("--fin-scale", type=float, default=None, dest="fin_scale",
+                    help="the wave rows' plant: fin lift x F (the controllers keep the design model)")
+    sc.add_argument("--buoyancy-n", type=float, default=None, dest="buoyancy_n",
+                    help="the wave rows' plant: B - W, N")
+    sc.add_argument("--plant-coeff", action="append", default=[], dest="plant_coeffs", metavar="NAME=VALUE",
+                    help="the wave rows' plant: a RemusCoefficients field (repeatable), e.g. M_uw=36")
     sc.add_argument("--workers", type=int, default=None, help="parallel runs (default: all cores)")
     sc.add_argument("--engine", default=None, help="local|ray (default local)")
     sc.add_argument("--ray-address", default=None, dest="ray_address")

@@ -108,6 +108,7 @@ def simulate(sc: Scenario, plant=None, controller=None, observer=None, sink=None
     the scenario's (built-in or MODULE:FACTORY), designed on the model of ``sc.plant``.
     """
     from auv_dive_mpc import build_controller
+    from auv_dive_msgs_py.runtime.heap import frozen_heap
     from auv_dive_observer import build_observer, fin_source
 
     builtin, sensors = build_plant(sc)
@@ -163,80 +164,83 @@ def simulate(sc: Scenario, plant=None, controller=None, observer=None, sink=None
     # OS gave other processes, which on a shared machine is most of a slow step (issue 24)
     cpu_ns = time.thread_time_ns
     u_prev = 0.0
-    for k in range(K):
-        t_ns = k * Ts_ns
-        x = plant.x
-        z_sea = sea_z()  # the free surface over the CB at t_k
-        y = measure(x)
-        y[1] = transported_float(y[1])
-        if sink is not None:
-            sink.clock(t_ns)
-            sink.measurement(t_ns, y, sensors.covariance)
-            sink.ground_truth(t_ns, x)
-            sink.sea_surface(t_ns, z_sea)
-        if obs_update is None:
-            xhat = x.copy()
-            fault = None
-        else:
-            xhat = np.array(obs_update(y, u_prev), float)
-            fault = getattr(observer, "last_fault", None)
-        xhat[3] = transported_float(xhat[3])
-        if truth_fin is not None:            # F^ from x(k) (as the graph carries it) and u(k-1)
-            truth_fin.update(xhat, u_prev)
-        d = None
-        fin = None
-        if has_fin:
-            fin = float(fin_src.fin_gain)
-            log.fin_gain[k] = fin
-        if has_load:
-            d = observer.d
-            w_hat = load_estimate()
+    # the collector's passes off the objects made before the loop (runtime/heap.py): a full
+    # pass inside a step cost 20-35 ms of its CPU time
+    with frozen_heap():
+        for k in range(K):
+            t_ns = k * Ts_ns
+            x = plant.x
+            z_sea = sea_z()  # the free surface over the CB at t_k
+            y = measure(x)
+            y[1] = transported_float(y[1])
             if sink is not None:
-                sink.disturbance_state(t_ns, *disturbance_joints(load_names, d, fin))
-                sink.wave_estimate(t_ns, w_hat)
-            log.wave_hat[k] = w_hat
-        else:
-            if sink is not None and has_fin:   # F^ alone (no load states; truth)
-                sink.disturbance_state(t_ns, *disturbance_joints((), (), fin))
-            if state_bias is not None:       # with the F^ the last step predicted with
-                d = state_bias.update(xhat, u_prev, controller.fin_gain)
-        if has_fin:
-            controller.set_fin_gain(fin)
-        if sink is not None:
-            sink.state_estimate(t_ns, xhat)
-        if d is not None:
-            if log.dist is None:
-                log.dist = np.full((K, len(d)), np.nan)
-            log.dist[k] = d
-        set_dist(d)
-        ref_k = np.array([sc.depth_reference(k * sc.Ts), ref[1]]) if ramped else ref
-        c0 = cpu_ns()
-        res = ctrl_step(xhat, ref_k)
-        Lcpu[k] = (cpu_ns() - c0) * 1e-3
-        u = float(res.delta)
-        if sink is not None:
-            sink.elevator_cmd(t_ns, u)
-            sink.mpc_diagnostics(t_ns, res)
-        plant_step(u)
-        if sink is not None:
-            sink.wave_wrench(t_ns, plant.last_wave)
-        Lx[k] = x
-        Lsea[k] = z_sea
-        Lzref[k] = ref_k[0]
-        Ly[k] = y
-        Lxh[k] = xhat
-        Lcmd[k] = u
-        Ldelta[k] = plant.delta
-        Lwave[k] = plant.last_wave
-        Lsolve[k] = res.solve_time_us
-        Lit[k] = res.iterations
-        Lconv[k] = res.converged
-        Lviol[k] = res.max_violation
-        if res.fallback:
-            log.fallback.append((k, res.fallback))
-        if fault:
-            log.observer_faults.append((k, fault))
-        u_prev = u
-        if progress is not None and k % 1000 == 0:
-            progress(k, K)
+                sink.clock(t_ns)
+                sink.measurement(t_ns, y, sensors.covariance)
+                sink.ground_truth(t_ns, x)
+                sink.sea_surface(t_ns, z_sea)
+            if obs_update is None:
+                xhat = x.copy()
+                fault = None
+            else:
+                xhat = np.array(obs_update(y, u_prev), float)
+                fault = getattr(observer, "last_fault", None)
+            xhat[3] = transported_float(xhat[3])
+            if truth_fin is not None:            # F^ from x(k) (as the graph carries it) and u(k-1)
+                truth_fin.update(xhat, u_prev)
+            d = None
+            fin = None
+            if has_fin:
+                fin = float(fin_src.fin_gain)
+                log.fin_gain[k] = fin
+            if has_load:
+                d = observer.d
+                w_hat = load_estimate()
+                if sink is not None:
+                    sink.disturbance_state(t_ns, *disturbance_joints(load_names, d, fin))
+                    sink.wave_estimate(t_ns, w_hat)
+                log.wave_hat[k] = w_hat
+            else:
+                if sink is not None and has_fin:   # F^ alone (no load states; truth)
+                    sink.disturbance_state(t_ns, *disturbance_joints((), (), fin))
+                if state_bias is not None:       # with the F^ the last step predicted with
+                    d = state_bias.update(xhat, u_prev, controller.fin_gain)
+            if has_fin:
+                controller.set_fin_gain(fin)
+            if sink is not None:
+                sink.state_estimate(t_ns, xhat)
+            if d is not None:
+                if log.dist is None:
+                    log.dist = np.full((K, len(d)), np.nan)
+                log.dist[k] = d
+            set_dist(d)
+            ref_k = np.array([sc.depth_reference(k * sc.Ts), ref[1]]) if ramped else ref
+            c0 = cpu_ns()
+            res = ctrl_step(xhat, ref_k)
+            Lcpu[k] = (cpu_ns() - c0) * 1e-3
+            u = float(res.delta)
+            if sink is not None:
+                sink.elevator_cmd(t_ns, u)
+                sink.mpc_diagnostics(t_ns, res)
+            plant_step(u)
+            if sink is not None:
+                sink.wave_wrench(t_ns, plant.last_wave)
+            Lx[k] = x
+            Lsea[k] = z_sea
+            Lzref[k] = ref_k[0]
+            Ly[k] = y
+            Lxh[k] = xhat
+            Lcmd[k] = u
+            Ldelta[k] = plant.delta
+            Lwave[k] = plant.last_wave
+            Lsolve[k] = res.solve_time_us
+            Lit[k] = res.iterations
+            Lconv[k] = res.converged
+            Lviol[k] = res.max_violation
+            if res.fallback:
+                log.fallback.append((k, res.fallback))
+            if fault:
+                log.observer_faults.append((k, fault))
+            u_prev = u
+            if progress is not None and k % 1000 == 0:
+                progress(k, K)
     return log

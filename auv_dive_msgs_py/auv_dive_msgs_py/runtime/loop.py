@@ -14,6 +14,7 @@ import time
 from typing import Any, Callable, Dict, Optional
 
 from auv_dive_msgs_py.runtime.blas import pin_blas_threads
+from auv_dive_msgs_py.runtime.heap import freeze_startup
 from auv_dive_msgs_py.scenario.errors import BadInput, as_integer
 from auv_dive_msgs_py.runtime.ros_env import ensure_ros_env
 from auv_dive_msgs_py.runtime.params import check_ros_args, setup_params
@@ -77,6 +78,7 @@ def node_main(prog: str, build: Callable, args=None) -> int:
         except Exception as e:  # malformed --ros-args
             raise BadInput(f'bad ROS arguments: {str(e).splitlines()[0] if str(e) else e}') from None
         node = build(argv, stop)
+        freeze_startup()        # the collector's passes off the start-up heap (heap.py)
         prof_dir = os.environ.get(PROFILE_ENV, '')
         if not prof_dir:
             rc = int(node.run(stop) or 0)

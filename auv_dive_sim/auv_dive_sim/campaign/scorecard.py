@@ -2,11 +2,13 @@
 
     auv-dive scorecard --controllers mpc-nmol,pid,lqr-i --seeds 0-99 --out DIR
                        [--seeds-for nmpc=0-4] [--engine local|ray] [--workers N] [--bound CSV]
-                       [--hs H] [--beta DEG]
+                       [--hs H] [--beta DEG] [--fin-scale F] [--buoyancy-n N] [--plant-coeff NAME=V]
 
 Rows (``ROWS``): Case 2 and Case 3 over the seeds (the wave sea of each seed: the cases'
 Hs 0.88 m, heading 45 deg, or another sea with ``--hs`` / ``--beta``, which is then also
-the sea each run is designed for, as in ``auv-dive simulate``); calm
+the sea each run is designed for, as in ``auv-dive simulate``; with ``--fin-scale`` /
+``--buoyancy-n`` / ``--plant-coeff`` on a perturbed plant, the controllers and observers
+keeping the design model, as in ``auv-dive simulate``); calm
 Case 1 nominal, buoyancy +9 / -9 N, fin lift x0.5 / x2, Munk moment x0.25 / x1.5
 (M_uw = 6 / 36 of 24), sensor noise (seed 0 each: one run, the same for every
 controller).  A controller is a registry name (``mpc-nmol``, ``pid``, ``MODULE:FACTORY``,
@@ -107,6 +109,24 @@ def parse_sea(sea: dict | None) -> dict:
     return out
 
 
+#: The plant perturbations of the wave rows (``--fin-scale`` / ``--buoyancy-n`` / ``--plant-coeff``)
+#: and the nominal value each is left out at.
+PLANT_FIELDS = {"fin_scale": 1.0, "buoyancy_n": 0.0, "plant_coeffs": ""}
+
+
+def parse_plant(plant: dict | None) -> dict:
+    """``{"fin_scale": F, "buoyancy_n": N, "plant_coeffs": "NAME=V,..."}`` (any may be missing or
+    None) -> the perturbations that differ from the nominal plant, validated and normalised by
+    Scenario; {} for the nominal plant (the plan's fingerprint, and so the resume of an older
+    scorecard, is unchanged then)."""
+    given = {k: v for k, v in (plant or {}).items() if v is not None}
+    unknown = sorted(set(given) - set(PLANT_FIELDS))
+    if unknown:
+        raise BadInput(f"unknown plant perturbation {unknown[0]!r} (choose from {', '.join(PLANT_FIELDS)})")
+    sc = Scenario(case=2, **given)
+    return {k: getattr(sc, k) for k, nominal in PLANT_FIELDS.items() if getattr(sc, k) != nominal}
+
+
 def _safe(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", label)
 
@@ -115,16 +135,18 @@ class Plan:
     """The runs of a scorecard: (id, controller label, row, seed, Scenario kwargs)."""
 
     def __init__(self, controllers: list, seeds: list, seeds_for: dict | None = None,
-                 duration: float = 60.0, sea: dict | None = None):
+                 duration: float = 60.0, sea: dict | None = None, plant: dict | None = None):
         self.controllers, self.seeds, self.seeds_for = controllers, list(seeds), dict(seeds_for or {})
         self.duration = float(duration)
         self.sea = parse_sea(sea)
+        self.plant = parse_plant(plant)
+        wave_fields = {**self.sea, **self.plant}
         self.runs = []
         for c in controllers:
             ctl = {k: v for k, v in c.items() if k != "label"}
             for row, _, fields, waves in ROWS:
                 for s in (self.seeds_of(c["label"]) if waves else [0]):
-                    kw = {**fields, **(self.sea if waves else {}), **ctl, "seed": s, "duration": self.duration}
+                    kw = {**fields, **(wave_fields if waves else {}), **ctl, "seed": s, "duration": self.duration}
                     rid = f"{_safe(c['label'])}__{row}__{s:03d}"
                     self.runs.append({"id": rid, "label": c["label"], "row": row, "seed": s, "kwargs": kw})
         for r in self.runs:
@@ -140,6 +162,7 @@ class Plan:
         d = {"schema": SCHEMA, "controllers": self.controllers, "seeds": self.seeds,
              "seeds_for": self.seeds_for, "duration": self.duration,
              **({"sea": self.sea} if self.sea else {}),
+             **({"plant": self.plant} if self.plant else {}),
              "rows": [{"id": r, "description": dsc, "scenario": f, "over_seeds": w} for r, dsc, f, w in ROWS]}
         d["fingerprint"] = hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
         d["runs_per_controller"] = self.runs_per_controller()
@@ -163,6 +186,9 @@ def run_scorecard(plan: Plan, out: str, *, workers: int | None = None, engine: s
     if bound and plan.sea:
         raise BadInput(f"--bound: the clairvoyant bound (auv-dive bound) is for the cases' own sea "
                        f"(Hs {CASES_SEA['Hs']:g} m, heading {CASES_SEA['beta_deg']:g} deg); drop --bound or --hs / --beta")
+    if bound and plan.plant:
+        raise BadInput("--bound: the clairvoyant bound (auv-dive bound) is for the nominal plant; "
+                       "drop --bound or --fin-scale / --buoyancy-n / --plant-coeff")
     bound_rows = read_bound(bound) if bound else None      # a bad CSV fails before any run
     out = os.path.abspath(out)
     _prepare(out, plan)

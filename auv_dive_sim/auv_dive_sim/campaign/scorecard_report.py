@@ -110,11 +110,12 @@ def summarise(plan, rows: dict, bound: dict | None = None) -> dict:
          "errors": sorted(({"id": r["id"], "error": r.get("error", "")} for r in rows.values()
                            if r.get("status") != "ok"), key=lambda e: e["id"]),
          "wave": {}, "paired": {}, "calm": {}, "bound": {},
-         "sea": {**CASES_SEA, **plan.sea}, "sea_is_cases": not plan.sea}
+         "sea": {**CASES_SEA, **plan.sea}, "sea_is_cases": not plan.sea,
+         "plant": dict(getattr(plan, "plant", {}))}
     first = labels[0]
-    s["wave_seeds_done"] = {lb: sorted(set.intersection(*(set(by.get((lb, row), {})) for row in ("case2", "case3"))))
+    s["wave_seeds_done"] = {lb: sorted(set.intersection(*(set(by.get((lb, row), {})) for row in WAVE_ROWS)))
                             for lb in labels}
-    for row in ("case2", "case3"):
+    for row in WAVE_ROWS:
         s["wave"][row] = {lb: {m: _mean_ci([_num(r.get(m)) for r in by.get((lb, row), {}).values()],
                                            f"{lb}/{row}/{m}", ci=m == RMS) for m in WAVE_METRICS}
                           for lb in labels}
@@ -135,7 +136,7 @@ def summarise(plan, rows: dict, bound: dict | None = None) -> dict:
                          if _num(mine[k].get(RMS)) and (BOUND_CASE[row], k) in bound]
                 s["bound"][row][lb] = (_ratio([a / b for a, b in pairs], f"{lb}/bound/{row}")
                                        if pairs else {"n": 0, "geomean": None, "ci95": None})
-    for row in [r for r in plan_rows() if r not in ("case2", "case3")]:
+    for row in [r for r in plan_rows() if r not in WAVE_ROWS]:
         s["calm"][row] = {lb: {m: _num((by.get((lb, row), {}).get(0) or {}).get(m)) for m in CALM_METRICS}
                           for lb in labels}
     s["loops"] = _loops(plan)
@@ -186,7 +187,9 @@ def markdown(s: dict) -> str:
          f"{s['sea']['beta_deg']:g} deg ("
          + ("the cases' own" if s["sea_is_cases"] else f"`--hs` / `--beta`: not the cases' {CASES_SEA['Hs']:g} m, "
             f"{CASES_SEA['beta_deg']:g} deg; each run is designed for it, as `auv-dive simulate --hs --beta`")
-         + f"); every run {s['duration_s']:g} s; "
+         + ")" + (f", on a perturbed plant: {plant_text(s['plant'])} (`--fin-scale` / `--buoyancy-n` / "
+                  "`--plant-coeff`; the controllers and observers keep the design model)" if s.get("plant") else "")
+         + f"; every run {s['duration_s']:g} s; "
          + "".join(f"{lb}: seeds {_seed_text(v)}; " for lb, v in s["seeds_for"].items())
          + "calm rows one run each (seed 0).  Runs per controller: "
          + ", ".join(f"{lb} {s['finished'][lb]}/{s['runs_per_controller'][lb]}" for lb in labels) + ".",
@@ -195,7 +198,7 @@ def markdown(s: dict) -> str:
          "Observers (and the MPC's load forecast): "
          + "; ".join(f"{lb} " + ", ".join(f"{k} {v}" for k, v in s.get("loops", {}).get(lb, {}).items())
                      for lb in labels) + ".", ""]
-    for row in ("case2", "case3"):
+    for row in WAVE_ROWS:
         L += [f"## {desc[row]}", "",
               "| controller | runs | depth RMS after 30 s, m (mean [95 % CI]) | peak after 30 s, m | overshoot, m "
               f"| time broached, s | vs {first}: wins / losses / seeds | RMS ratio to {first} [95 % CI] |"
@@ -231,14 +234,28 @@ def markdown(s: dict) -> str:
                      f"{_g(m['elevator.max_cmd_rate_deg_s'], '{:.2f}')} | {_g(m['elevator.max_abs_deg'], '{:.2f}')} | "
                      f"{_g(m[HELD])} | {_g(m['constraint_violations'], '{:.0f}')} |")
     L.append("")
-    if not s["sea_is_cases"] and s.get("targets"):
-        L += ["Issue 24 states its targets for the cases' own sea; below they are measured in this one.", ""]
+    if (not s["sea_is_cases"] or s.get("plant")) and s.get("targets"):
+        L += ["Issue 24 states its targets for the cases' own sea and the nominal plant; below they are "
+              "measured in this " + ("sea" if not s.get("plant") else "plant" if s["sea_is_cases"] else "sea and plant")
+              + ".", ""]
     L += targets.markdown(s.get("targets"))
     if s["errors"]:
         L += ["## Failed runs", "", "| id | error |", "|---|---|"]
         L += [f"| {e['id']} | {e['error']} |" for e in s["errors"]]
         L.append("")
     return "\n".join(L)
+
+
+def plant_text(plant: dict) -> str:
+    """The wave rows' plant perturbation in words: 'fin lift x0.25, B - W +9 N, M_uw=36'."""
+    out = []
+    if "fin_scale" in plant:
+        out.append(f"fin lift x{plant['fin_scale']:g}")
+    if "buoyancy_n" in plant:
+        out.append(f"B - W {plant['buoyancy_n']:+g} N")
+    if plant.get("plant_coeffs"):
+        out += [f"{k}={float(v):g}" for k, v in (kv.split("=") for kv in plant["plant_coeffs"].split(","))]
+    return ", ".join(out)
 
 
 def _ms(us) -> str:
@@ -272,7 +289,7 @@ def plot_figures(out: str, s: dict, rows: dict) -> list:
     os.makedirs(d, exist_ok=True)
     labels, files = s["controllers"], []
     ok = [r for r in rows.values() if r.get("status") == "ok"]
-    for row in ("case2", "case3"):
+    for row in WAVE_ROWS:
         data = [[r[RMS] for r in ok if r["label"] == lb and r["row"] == row and _num(r.get(RMS))] for lb in labels]
         if not any(data):
             continue
