@@ -110,7 +110,7 @@ def test_a_hanging_teardown_is_cut_short_with_its_stack(mode, rc, after):
 
     p, line = _start(mode)
     try:
-        assert line.strip() == 'running'
+        assert line.strip() == 'running frozen'
         t0 = time.monotonic()
         p.send_signal(signal.SIGINT)
         out, err = _finish(p, 2 * TEARDOWN_S + 20.0)
