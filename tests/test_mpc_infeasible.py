@@ -203,3 +203,26 @@ def test_condition_number_of_a_diverging_loops_qp_does_not_overflow():
     ev = np.linalg.eigvalsh(0.5 * (E + E.T))
     assert c == pytest.approx(ev[-1] / ev[0], rel=1e-9)
     assert _cond(np.array([[1e300, 0.0], [0.0, -1e300]])) == math.inf
+
+
+def test_the_fast_path_answers_unconverged_steps_exactly_itself():
+    """Issue 24 (real time): a step Hildreth leaves unsolved on the two-move fast path takes the
+    exact answer of the same rows there (solve_qp2), not the full path's rebuild and second
+    Hildreth run: the commands are those of the full path (reference=True) to 1e-12."""
+    from auv_dive_mpc.mpc import MpcNmol
+    from auv_dive_mpc.tuning import DEFAULT
+
+    m = get_model("remus")
+    cfg = DEFAULT.with_overrides(hildreth_max_iter=1)     # one sweep: Hildreth never finishes
+    fast, full = MpcNmol(m, cfg), MpcNmol(m, cfg, reference=True)
+    x = np.zeros(4)
+    on_fast = 0
+    for _ in range(300):
+        a = fast.step(x, np.array([5.0, 0.0]))
+        b = full.step(x, np.array([5.0, 0.0]))
+        assert a.fallback is None and a.converged
+        assert abs(a.delta - b.delta) <= 1e-12
+        if a.status.startswith("optimal-exact") and isinstance(fast._last, tuple):   # kept on the fast path
+            on_fast += 1
+        x = m.step(x, a.delta)
+    assert on_fast == 300

@@ -375,8 +375,8 @@ class MpcNmol(ControllerBase):
         return delta, it, active, viol, status, du
 
     def _solve_box2(self, E, F, M, gamma, lam0):
-        """(du, lambda, sweeps, violation, status, active rows) of the box QP for Nu = 2 (hildreth2, E^-1
-        in closed form, step (d) in floats), or None (E not positive definite)."""
+        """(du, lambda, sweeps, violation, status, active rows) of the box QP for Nu = 2 (hildreth2, E^-1 in
+        closed form, step (d) in floats; unsolved in the cap: solve_qp2), or None (E not positive definite)."""
         cfg = self.config
         (e00, e01), (e10, e11) = E
         det = e00 * e11 - e01 * e10
@@ -393,12 +393,15 @@ class MpcNmol(ControllerBase):
                 break
         else:                                                    # step (d)
             return [eta0, eta1], None, 0, 0.0, "unconstrained", 0
-        u0, u1, lam, it, conv, viol = hildreth2(
-            (i00, i01, i10, i11), (eta0, eta1), M, gamma, lam0,
-            cfg.hildreth_max_iter, cfg.hildreth_tol, cfg.hildreth_polish)
-        if not conv:
+        u0, u1, lam, it, conv, viol = hildreth2((i00, i01, i10, i11), (eta0, eta1), M, gamma, lam0,
+                                                cfg.hildreth_max_iter, cfg.hildreth_tol, cfg.hildreth_polish)
+        if conv:
+            return [u0, u1], lam, it, viol, "optimal", sum(map(_positive, lam))
+        # exact here, not the full path's rebuild and second sweeps (seed 74: p99 1.02 -> 0.60 ms)
+        ex = solve_qp2(np.array(E), np.array(F), np.array(M, float), np.array(gamma, float))
+        if not (cfg.exact_fallback and ex.converged and ex.max_violation <= FEAS_TOL):
             return None
-        return [u0, u1], lam, it, viol, "optimal", sum(map(_positive, lam))
+        return ex.u.tolist(), ex.lam.tolist(), it, ex.max_violation, "optimal-exact", int(np.sum(ex.lam > 0))
 
     def _solve_box_n(self, E, F, M, gamma, lam0):
         """The same for Nu != 2: ``hildreth`` (or DAQP) on numpy arrays."""

@@ -178,7 +178,8 @@ PAPER = MpcConfig()
 #: to the exact solve at once.  With 1000, Case 2 seeds 70 and 74 spent 1000 sweeps on a
 #: degenerate dual (19 ms of CPU in one step); with 100 the worst step over 100 seas was still
 #: 5.4 ms on an idle machine (seed 68: two 100-sweep passes, then the exact solve); with 30 that
-#: step is 2.6 ms, and the commands are the same as with 1000 to 1e-13 (docs/controller_design.md).
+#: step is 2.6 ms, and the commands are the same as with 1000 to 1e-13 (docs/controller_design.md);
+#: on the two-move fast path the exact solve is of the same rows, without rebuilding the QP (mpc.py).
 DEFAULT = MpcConfig(Np=60, Nu=2, move_block=15, Tp=0.1, q_depth=0.1, q_pitch=1.0, r=10.0,
                     linearisation="affine", disturbance_ff=False, qp_solver="hildreth",
                     hildreth_max_iter=30, hildreth_polish=True, offset_free=True, fin_estimate=True)
