@@ -217,17 +217,25 @@ def test_another_sea_for_the_wave_rows():
     (("--hs", "0"), "--hs must be > 0"),
     (("--hs", "nan"), "--hs must be > 0"),
     (("--beta", "inf"), "--beta must be finite"),
+    (("--fin-scale", "0"), "fin_scale"),
+    (("--buoyancy-n", "nan"), "buoyancy_n"),
+    (("--plant-coeff", "M_uw"), "NAME=VALUE"),
+    (("--plant-coeff", "X_uu=1"), "X_uu"),
 ])
-def test_bad_sea_exits_2(tmp_path, args, needle):
+def test_bad_sea_or_plant_exits_2(tmp_path, args, needle):
     assert_bad_input(run_cli("scorecard", "--controllers", "pid", *args, "--out", tmp_path / "sc"), needle)
     assert not (tmp_path / "sc").exists()
 
 
-def test_bound_refused_in_another_sea(tmp_path):
+@pytest.mark.parametrize("args, needle", [
+    (("--hs", "1.5"), "the clairvoyant bound"),
+    (("--fin-scale", "0.5"), "for the nominal plant"),
+])
+def test_bound_refused_in_another_sea_or_plant(tmp_path, args, needle):
     p = tmp_path / "b.csv"
     p.write_text("case,seed,depth_rms_after_30s_m\n2,0,0.1\n")
-    assert_bad_input(run_cli("scorecard", "--controllers", "pid", "--seeds", "0", "--hs", "1.5", "--bound", p,
-                             "--out", tmp_path / "sc"), "the clairvoyant bound")
+    assert_bad_input(run_cli("scorecard", "--controllers", "pid", "--seeds", "0", *args, "--bound", p,
+                             "--out", tmp_path / "sc"), needle)
     assert not (tmp_path / "sc" / "rows").exists()
 
 
@@ -256,22 +264,3 @@ def test_a_perturbed_plant_for_the_wave_rows():
     md = markdown(summarise(plan, rows))
     assert "on a perturbed plant: fin lift x0.25, B - W -9 N, M_uw=36 (`--fin-scale`" in md
     assert "perturbed plant" not in markdown(summarise(own, rows))
-
-
-@pytest.mark.parametrize("args, needle", [
-    (("--fin-scale", "0"), "fin_scale"),
-    (("--buoyancy-n", "nan"), "buoyancy_n"),
-    (("--plant-coeff", "M_uw"), "NAME=VALUE"),
-    (("--plant-coeff", "X_uu=1"), "X_uu"),
-])
-def test_bad_plant_exits_2(tmp_path, args, needle):
-    assert_bad_input(run_cli("scorecard", "--controllers", "pid", *args, "--out", tmp_path / "sc"), needle)
-    assert not (tmp_path / "sc").exists()
-
-
-def test_bound_refused_on_a_perturbed_plant(tmp_path):
-    p = tmp_path / "b.csv"
-    p.write_text("case,seed,depth_rms_after_30s_m\n2,0,0.1\n")
-    assert_bad_input(run_cli("scorecard", "--controllers", "pid", "--seeds", "0", "--fin-scale", "0.5", "--bound", p,
-                             "--out", tmp_path / "sc"), "for the nominal plant")
-    assert not (tmp_path / "sc" / "rows").exists()

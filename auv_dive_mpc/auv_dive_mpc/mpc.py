@@ -398,8 +398,8 @@ class MpcNmol(ControllerBase):
         if conv:
             return [u0, u1], lam, it, viol, "optimal", sum(map(_positive, lam))
         # exact here, not the full path's rebuild and second sweeps (seed 74: p99 1.02 -> 0.60 ms)
-        ex = solve_qp2(np.array(E), np.array(F), np.array(M, float), np.array(gamma, float))
-        if not (cfg.exact_fallback and ex.converged and ex.max_violation <= FEAS_TOL):
+        ex = solve_qp2(*map(np.array, (E, F, M, gamma))) if cfg.exact_fallback else None
+        if ex is None or not (ex.converged and ex.max_violation <= FEAS_TOL):
             return None
         return ex.u.tolist(), ex.lam.tolist(), it, ex.max_violation, "optimal-exact", int(np.sum(ex.lam > 0))
 

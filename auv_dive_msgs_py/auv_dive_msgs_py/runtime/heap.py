@@ -32,7 +32,7 @@ def freeze_startup() -> None:
 @contextlib.contextmanager
 def frozen_heap():
     """``freeze_startup`` for a block; the frozen objects are the collector's again after it."""
-    gc.freeze()
+    freeze_startup()
     try:
         yield
     finally:

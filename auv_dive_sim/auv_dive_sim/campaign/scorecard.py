@@ -27,6 +27,7 @@ is missing; error rows are retried)::
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -110,8 +111,9 @@ def parse_sea(sea: dict | None) -> dict:
 
 
 #: The plant perturbations of the wave rows (``--fin-scale`` / ``--buoyancy-n`` / ``--plant-coeff``)
-#: and the nominal value each is left out at.
-PLANT_FIELDS = {"fin_scale": 1.0, "buoyancy_n": 0.0, "plant_coeffs": ""}
+#: and the nominal value each is left out at (Scenario's defaults).
+PLANT_FIELDS = {f.name: f.default for f in dataclasses.fields(Scenario)
+                if f.name in ("fin_scale", "buoyancy_n", "plant_coeffs")}
 
 
 def parse_plant(plant: dict | None) -> dict:

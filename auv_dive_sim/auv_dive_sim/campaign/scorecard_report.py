@@ -23,7 +23,7 @@ import os
 import numpy as np
 
 from auv_dive_msgs_py.scenario.errors import BadInput
-from auv_dive_msgs_py.scenario.scenario import Scenario
+from auv_dive_msgs_py.scenario.scenario import Scenario, parse_coeffs
 
 from . import targets
 from .stats import bootstrap_ci
@@ -111,7 +111,7 @@ def summarise(plan, rows: dict, bound: dict | None = None) -> dict:
                            if r.get("status") != "ok"), key=lambda e: e["id"]),
          "wave": {}, "paired": {}, "calm": {}, "bound": {},
          "sea": {**CASES_SEA, **plan.sea}, "sea_is_cases": not plan.sea,
-         "plant": dict(getattr(plan, "plant", {}))}
+         "plant": dict(plan.plant)}
     first = labels[0]
     s["wave_seeds_done"] = {lb: sorted(set.intersection(*(set(by.get((lb, row), {})) for row in WAVE_ROWS)))
                             for lb in labels}
@@ -253,8 +253,7 @@ def plant_text(plant: dict) -> str:
         out.append(f"fin lift x{plant['fin_scale']:g}")
     if "buoyancy_n" in plant:
         out.append(f"B - W {plant['buoyancy_n']:+g} N")
-    if plant.get("plant_coeffs"):
-        out += [f"{k}={float(v):g}" for k, v in (kv.split("=") for kv in plant["plant_coeffs"].split(","))]
+    out += [f"{k}={v:g}" for k, v in parse_coeffs(plant.get("plant_coeffs", "")).items()]
     return ", ".join(out)
 
 
