@@ -144,6 +144,50 @@ def test_ensure_ros_env_appends_without_clobbering(tmp_path):
     env2 = {}
     ros_env.ensure_ros_env(env2)
     assert env2['AMENT_PREFIX_PATH'].split(os.pathsep)[0] == sys.prefix
+    assert env2['FASTRTPS_DEFAULT_PROFILES_FILE'] == ros_env.DDS_PROFILE
+
+
+@pytest.mark.parametrize('var', ros_env.DDS_PROFILE_VARS)
+@pytest.mark.parametrize('value', ['/home/user/my_profile.xml', ''])
+def test_a_users_dds_profile_is_kept(var, value):
+    """A profile file the user names (under either Fast DDS variable) is theirs; an empty
+    variable means no profile at all: the project's is not added beside it."""
+    env = {var: value}
+    ros_env.ensure_ros_env(env)
+    assert env[var] == value and [v for v in ros_env.DDS_PROFILE_VARS if v in env] == [var]
+
+
+def test_the_dds_profile_changes_only_the_two_timings():
+    """The default participant announces 20 times 100 ms apart and the default writer's
+    heartbeat is 100 ms (docs/graph.md); nothing else is set (QoS stay the contract's)."""
+    import xml.etree.ElementTree as ET
+
+    ns = {'d': 'http://www.eprosima.com'}
+    root = ET.parse(ros_env.DDS_PROFILE).getroot()
+    profiles = root.find('d:profiles', ns)
+    assert [(e.tag.split('}')[1], e.get('is_default_profile')) for e in profiles] == [
+        ('participant', 'true'), ('data_writer', 'true')]
+    ia = profiles.find('d:participant/d:rtps/d:builtin/d:discovery_config/d:initialAnnouncements', ns)
+    assert int(ia.find('d:count', ns).text) == 20
+    assert (ia.find('d:period/d:sec', ns).text, ia.find('d:period/d:nanosec', ns).text) == ('0', '100000000')
+    hb = profiles.find('d:data_writer/d:times/d:heartbeatPeriod', ns)
+    assert (hb.find('d:sec', ns).text, hb.find('d:nanosec', ns).text) == ('0', '100000000')
+    leaves = [e.tag.split('}')[1] for e in root.iter() if len(e) == 0]
+    assert sorted(leaves) == ['count', 'nanosec', 'nanosec', 'sec', 'sec']
+
+
+def test_fast_dds_loads_the_profile_without_a_parse_error():
+    """A participant and a writer made under the profile: Fast DDS says nothing on stderr
+    (a tag it does not know is an 'XMLPARSER Error' line there and the whole file is ignored)."""
+    code = ("import rclpy; rclpy.init(); n = rclpy.create_node('profile_check');"
+            "from std_msgs.msg import String; n.create_publisher(String, 'profile_check', 10);"
+            "n.destroy_node(); rclpy.shutdown(); print('ok')")
+    env = ros_env.isolated_env(ros_env.new_domain_id(), base={k: v for k, v in os.environ.items()
+                                                               if k not in ros_env.DDS_PROFILE_VARS})
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == ros_env.DDS_PROFILE
+    p = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and p.stdout.strip() == 'ok', p.stderr
+    assert 'XMLPARSER' not in p.stderr and 'rror' not in p.stderr, p.stderr
 
 
 def test_workspace_install_found_from_source_tree():

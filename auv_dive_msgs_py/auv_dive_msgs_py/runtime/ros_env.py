@@ -19,6 +19,11 @@ from typing import Dict, List, Optional
 
 _AMENT = 'AMENT_PREFIX_PATH'
 
+#: The Fast DDS profile of the project's processes (why: the file's comment, docs/graph.md).
+DDS_PROFILE = str(Path(__file__).with_name('dds_profile.xml'))
+#: Fast DDS 2.x reads the first, 3.x the second: a user's own file under either is kept.
+DDS_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
 
 def _candidate_dirs() -> List[Path]:
     """This file's directory chain, both as given and with symlinks resolved.
@@ -76,7 +81,9 @@ def workspace_prefixes() -> List[str]:
 
 
 def ensure_ros_env(environ: Optional[Dict[str, str]] = None) -> Dict[str, str]:
-    """Append missing prefixes to AMENT_PREFIX_PATH (never removes or reorders).
+    """Append missing prefixes to AMENT_PREFIX_PATH (never removes or reorders), and name
+    the project's Fast DDS profile (``DDS_PROFILE``) unless either variable of
+    ``DDS_PROFILE_VARS`` is set (an empty one: no profile).
 
     Adds ``sys.prefix`` (the venv holding the rclpy wheels) and every colcon
     install prefix of ``<repo>/ros2_ws/install``.  A user's existing entries
@@ -92,6 +99,8 @@ def ensure_ros_env(environ: Optional[Dict[str, str]] = None) -> Dict[str, str]:
             current.append(p)
             norm.add(os.path.normpath(p))
     env[_AMENT] = os.pathsep.join(current)
+    if not any(v in env for v in DDS_PROFILE_VARS):   # set, even empty: the user's choice
+        env[DDS_PROFILE_VARS[0]] = DDS_PROFILE
     return env
 
 
