@@ -200,32 +200,37 @@ def test_item4_recorder_started_late_says_so_unless_the_sim_waits(tmp_path):
     from auv_dive_msgs_py.scenario.scenario import Scenario
     from auv_dive_sim.graph.ros2_shim import run_command
 
-    # The late recorder needs a run still going when it (and the echo before it) has started:
-    # 60 s of Case 1 last >= 8 s of wall time even at ~700 steps/s (20 s took ~3 s after issue 16).
-    params = {d: write_params(str(tmp_path / f"params{d:g}.yaml"), Scenario(case=1, duration=d), "lockstep")
-              for d in (20.0, 60.0)}
+    # The late recorder needs a run still going when it (and the echo before it) has started: a
+    # real-time run of 8 s lasts 8 s of wall time whatever the machine (a lockstep run's wall time
+    # is its CPU time: 60 s of Case 1 took 8-40 s here, and cost that much CPU).
+    params = {"lockstep": write_params(str(tmp_path / "params_lockstep.yaml"), Scenario(case=1, duration=20.0),
+                                       "lockstep"),
+              "realtime": write_params(str(tmp_path / "params_realtime.yaml"), Scenario(case=1, duration=8.0),
+                                       "realtime")}
     env = isolated_env()
 
-    def start(pkg, exe, *p, duration=20.0):
-        argv, e = run_command(pkg, exe, ["--ros-args", "--params-file", params[duration],
+    def start(pkg, exe, *p, mode="lockstep"):
+        argv, e = run_command(pkg, exe, ["--ros-args", "--params-file", params[mode],
                                          *sum((["-p", a] for a in p), [])], env)
         return subprocess.Popen(argv, env=e, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
     rcs = {}
     for wait_for in ("observer,mpc", "observer,mpc,recorder"):
-        d = 60.0 if wait_for == "observer,mpc" else 20.0
-        procs = [start("auv_dive_sim", "sim_node", f"wait_for:={wait_for}", duration=d),
-                 start("auv_dive_observer", "observer_node", duration=d),
-                 start("auv_dive_mpc", "mpc_node", duration=d)]
+        d = "realtime" if wait_for == "observer,mpc" else "lockstep"
+        procs = [start("auv_dive_sim", "sim_node", f"wait_for:={wait_for}", mode=d),
+                 start("auv_dive_observer", "observer_node", mode=d),
+                 start("auv_dive_mpc", "mpc_node", mode=d)]
         try:
             if wait_for == "observer,mpc":
                 # the recipe's terminals started seconds apart: the run is going when the recorder comes
                 subprocess.run([os.path.join(VENV_BIN, "ros2"), "topic", "echo", "/clock", "--once"], env=env,
                                capture_output=True, timeout=120)
             else:
-                time.sleep(5.0)
+                time.sleep(3.0)   # the recorder comes seconds after the nodes: the sim waits for it
+            # the late one lacks the start's messages: 1 s of grace after the completion, not 10
             rec = start("auv_dive_sim", "recorder", f"bag:={tmp_path / wait_for.replace(',', '_')}",
-                        "use_sim_time:=true", duration=d)
+                        f"use_sim_time:={'true' if d == 'lockstep' else 'false'}",
+                        f"complete_grace_s:={1.0 if d == 'realtime' else 10.0:g}", mode=d)
             procs.append(rec)
             procs[0].wait(timeout=240)         # the sim finishes the run
             try:

@@ -12,7 +12,7 @@ import os
 import numpy as np
 import pytest
 
-from conftest import isolated_env, run_cli
+from conftest import isolated_env
 from test_reliability_foreign import _assert_every_stamp_once, _bag_counts, _launch_beside_intruder
 
 
@@ -157,20 +157,22 @@ def _commands(bag):
 def test_plausible_foreign_estimates_are_never_answered(tmp_path):
     """An intruder's in-envelope estimate (depth 2 m, level, at rest), stamped on every /clock from
     t = 1 s, during a 30 s launch (see the item-1 test): the MPC takes only the observer's, so its
-    commands are bit for bit those of a clean run of the same scenario (lockstep is deterministic:
-    test_graph checks the graph's commands equal the in-process loop's exactly), the estimates were
-    counted as foreign by the MPC and the recorder, exit 0."""
+    commands are bit for bit those of the in-process loop of the same scenario (a lockstep graph run
+    equals it: test_graph), the estimates were counted as foreign by the MPC and the recorder, exit 0."""
     from auv_dive_msgs_py.interface import contract as C
+    from auv_dive_msgs_py.scenario.scenario import Scenario
+    from auv_dive_sim.runner import simulate
 
-    clean = run_cli("launch", "--case", "1", "--duration", "30", "--out", tmp_path / "clean", "--no-figures",
-                    "--quiet", timeout=400)
-    assert clean.returncode == 0, (clean.returncode, clean.stderr[-3000:])
+    sc = Scenario(case=1, duration=30.0)
+    log = simulate(sc)
+    want = {k * sc.Ts_ns: float(d) for k, d in enumerate(log.delta_cmd)}
     p, out = _launch_beside_intruder(tmp_path / "run", "plausible-estimate", from_s=1.0)
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     counts, _, values = _bag_counts(tmp_path / "run" / "bag")
     _assert_every_stamp_once(values)
-    want, got = _commands(tmp_path / "clean" / "bag"), _commands(tmp_path / "run" / "bag")
+    got = _commands(tmp_path / "run" / "bag")
     assert len(want) == 3000 and sorted(got) == sorted(want)
+    assert max(abs(v) for v in want.values()) > 0.01      # the elevator moved: the comparison is not trivial
     differ = [t for t in want if got[t] != want[t]]
     assert not differ, (len(differ), differ[:5], m["rejected_inputs"], out)
     f = m["foreign_messages"]
