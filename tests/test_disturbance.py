@@ -261,8 +261,8 @@ def test_forecast_response_equals_direct_simulation():
         xx = Ab @ xx + v[i]
         out.append(C @ xx)
     assert np.max(np.abs(np.concatenate(out) - y)) < 1e-12 * max(1.0, np.max(np.abs(y)))
-    # v(0) is the load half a prediction step ahead, through D_p
-    w_half = h.load.resampled(ctrl.Tp / 2).Ad[:4, :4] @ h.d[:4]
+    # v(0) is the load half a prediction step ahead (the forecast's oscillators), through D_p
+    w_half = h.load.resampled(ctrl.Tp / 2, ctrl.config.forecast_zeta_scale).Ad[:4, :4] @ h.d[:4]
     assert np.allclose(v[0], ctrl.pmodel.D @ np.array([w_half[0], w_half[2]]))
 
 

@@ -119,7 +119,8 @@ class ControllerBase:
 
         c = self.config
         self.disturbance = DisturbanceHook(self.model, self.pmodel, load, c.Np, bias=c.offset_free,
-                                           forecast=c.disturbance_forecast, bias_tau=c.bias_tau)
+                                           forecast=c.disturbance_forecast, bias_tau=c.bias_tau,
+                                           zeta_scale=c.forecast_zeta_scale)
 
     def set_disturbance(self, d) -> None:
         """The load states d^(k) for the next step (None: no estimate this sample)."""

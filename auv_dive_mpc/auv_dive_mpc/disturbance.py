@@ -130,7 +130,7 @@ class DisturbanceHook:
     """Everything the controller needs from a load estimate, at the prediction step Tp."""
 
     def __init__(self, base_model, pmodel, load: LoadModel, Np: int, *, bias: bool, forecast: bool,
-                 bias_tau: float = 0.0):
+                 bias_tau: float = 0.0, zeta_scale: float = 1.0):
         self.base, self.pmodel, self.Np = base_model, pmodel, int(Np)
         self.load = load
         self.use_bias = bool(bias and load.bias)
@@ -146,8 +146,10 @@ class DisturbanceHook:
         self._ib = load.bias_slice.start              # b^ = d[ib], d[ib + 1]
         if self.use_forecast:
             Tp = pmodel.Ts
-            lp = load.resampled(Tp)
-            lh = load.resampled(Tp / 2)
+            # the forecast's oscillators may ring longer than the observer's (zeta x zeta_scale):
+            # the estimate is the observer's, only its extrapolation over the horizon changes
+            lp = load.resampled(Tp, zeta_scale)
+            lh = load.resampled(Tp / 2, zeta_scale)
             so = load.osc_slice
             Ap, Ah = lp.Ad[so, so], lh.Ad[so, so]
             Cw = load.Cw[:, so]

@@ -46,6 +46,8 @@ class MpcConfig:
                  and the steady-state target (disturbance.py)
     disturbance_forecast  use the observer's oscillator states: the load
                  forecast over the horizon as a known input (disturbance.py)
+    forecast_zeta_scale  the forecast's oscillators ring with damping ratio zeta x this
+                 (1: the observer's own model)
     fin_estimate the online estimate F^ of the fin effectiveness (the estimation
                  side's, auv_dive_observer.fin_effectiveness, taken with
                  set_fin_gain) scales the input moves in eq. (50)
@@ -100,6 +102,7 @@ class MpcConfig:
     guidance_theta_max_rad: float = math.radians(30.0)
     guidance_depth_band: float = 0.0
     bias_tau: float = 0.0
+    forecast_zeta_scale: float = 1.0
 
     def __post_init__(self):
         for name in ("Np", "Nu", "move_block", "hildreth_max_iter"):
@@ -109,7 +112,7 @@ class MpcConfig:
         if self.Np < self.Nu * self.move_block:
             raise BadInput(f"Np ({self.Np}) must be >= Nu * move_block ({self.Nu} * {self.move_block})")
         for name in ("q_depth", "q_pitch", "r", "terminal_weight", "delta_max_rad",
-                     "rate_max_rad_s", "hildreth_tol"):
+                     "rate_max_rad_s", "hildreth_tol", "forecast_zeta_scale"):
             object.__setattr__(self, name, as_number(name, getattr(self, name), positive=True))
         if self.Tp is not None:
             object.__setattr__(self, "Tp", as_number("Tp", self.Tp, positive=True))
@@ -217,9 +220,15 @@ GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 #: fourth 2026-12-25 session): the MPC's small depth weight left a slow depth error.  On seeds
 #: 20-59 0.173 / 0.170 m against 0.193 / 0.191, the dive unchanged; always on it steepened the
 #: dive.  Cost: fin lift x0.25 in waves 0.480 / 0.461 against 0.399 / 0.324 m (seeds 0-9).
+#: Why the forecast rings with half the observer's damping (forecast_zeta_scale 0.5; sixth
+#: 2026-12-25 session): the fitted zeta (0.19 / 0.21) makes the forecast die out within a few
+#: seconds.  Seeds 20-39: scale 1 / 0.7 / 0.5 / 0.25 / 0 gave 0.178 / 0.176, 0.176 / 0.175,
+#: 0.176 / 0.174, 0.177 / 0.175, 0.180 / 0.175 m; held out (1000-1019) 0.168 / 0.158 against
+#: 0.173 / 0.161, fin x0.25 (seeds 0-9) 0.472 / 0.447 against 0.480 / 0.461.
 #: The variants and the cards: docs/controller_design.md.
 WAVES_FORECAST = dataclasses.replace(GUIDED, guidance_kzd=1.2, theta_min_rad=None, theta_max_rad=None,
-                                     move_block=10, guidance_kz=0.8, guidance_depth_band=0.3)
+                                     move_block=10, guidance_kz=0.8, guidance_depth_band=0.3,
+                                     forecast_zeta_scale=0.5)
 
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT, "guided": GUIDED}
 

@@ -273,8 +273,12 @@ class LoadModel:
     def bias_of(self, d) -> np.ndarray:
         return np.asarray(d, float)[self.bias_slice] if self.bias else np.zeros(2)
 
-    def resampled(self, Ts: float) -> "LoadModel":
-        return LoadModel(Ts, self.oscillators, self.bias, self.bias_rw, self.unmodelled_std)
+    def resampled(self, Ts: float, zeta_scale: float = 1.0) -> "LoadModel":
+        """The same model at sample time ``Ts``; ``zeta_scale`` multiplies each oscillator's
+        damping ratio (the MPC's forecast, ``MpcConfig.forecast_zeta_scale``)."""
+        osc = self.oscillators if zeta_scale == 1.0 else tuple(
+            Oscillator(o.name, o.omega0, o.zeta * zeta_scale, o.sigma) for o in self.oscillators)
+        return LoadModel(Ts, osc, self.bias, self.bias_rw, self.unmodelled_std)
 
     def to_json(self) -> dict:
         return {"Ts": self.Ts, "bias": self.bias, "bias_rw": list(self.bias_rw),
