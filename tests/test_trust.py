@@ -213,28 +213,28 @@ def test_depth_hold_at_capture_in_waves(monkeypatch):
     assert now <= 0.92 * without         # measured 0.167 against 0.196 m without the hold
 
 
-def test_the_forecast_rings_with_half_the_observers_damping():
-    """The default in waves extrapolates the load with the observer's oscillators at half their
-    damping ratio (tuning.WAVES_FORECAST, forecast_zeta_scale 0.5; sixth 2026-12-25 session):
-    each oscillator block of the forecast's 0.1 s transition has |eigenvalue| = exp(-s zeta w0 Tp),
-    the observer's own model is untouched, and a scale <= 0 is refused."""
+def test_the_forecast_damping_option():
+    """``MpcConfig.forecast_zeta_scale`` s: each oscillator block of the forecast's 0.1 s
+    transition has |eigenvalue| = exp(-s zeta w0 Tp), the observer's own model is untouched; the
+    default in waves keeps s = 1 (0.5 was measured and not kept: docs/controller_design.md, sixth
+    2026-12-25 session); s <= 0 is refused."""
     from auv_dive_msgs_py.scenario.scenario import Scenario
     from auv_dive_mpc import build_controller
     from auv_dive_mpc.tuning import WAVES_FORECAST
 
-    assert WAVES_FORECAST.forecast_zeta_scale == 0.5 and TUNINGS["default"].forecast_zeta_scale == 1.0
-    ctrl, _ = build_controller(Scenario(case=2))
-    hook = ctrl.disturbance
-    assert ctrl.config.forecast_zeta_scale == 0.5 and hook.use_forecast
-    Tp = hook.pmodel.Ts
-    for i, osc in enumerate(hook.load.oscillators):
-        blk = hook.Ap[2 * i:2 * i + 2, 2 * i:2 * i + 2]
-        rho = max(abs(np.linalg.eigvals(blk)))
-        assert rho == pytest.approx(math.exp(-0.5 * osc.zeta * osc.omega0 * Tp), rel=1e-9)
-        own = hook.load.Ad[2 * i:2 * i + 2, 2 * i:2 * i + 2]      # the observer's, at Ts
-        assert max(abs(np.linalg.eigvals(own))) == pytest.approx(
-            math.exp(-osc.zeta * osc.omega0 * hook.load.Ts), rel=1e-9)
+    assert WAVES_FORECAST.forecast_zeta_scale == 1.0
+    for s in (1.0, 0.5):
+        ctrl, _ = build_controller(Scenario(case=2), forecast_zeta_scale=s)
+        hook = ctrl.disturbance
+        assert hook.use_forecast
+        Tp = hook.pmodel.Ts
+        for i, osc in enumerate(hook.load.oscillators):
+            blk = hook.Ap[2 * i:2 * i + 2, 2 * i:2 * i + 2]
+            assert max(abs(np.linalg.eigvals(blk))) == pytest.approx(
+                math.exp(-s * osc.zeta * osc.omega0 * Tp), rel=1e-9)
+            own = hook.load.Ad[2 * i:2 * i + 2, 2 * i:2 * i + 2]      # the observer's, at Ts
+            assert max(abs(np.linalg.eigvals(own))) == pytest.approx(
+                math.exp(-osc.zeta * osc.omega0 * hook.load.Ts), rel=1e-9)
     for bad in (0.0, -0.5, float("nan")):
         with pytest.raises(BadInput):
             MpcConfig(forecast_zeta_scale=bad)
-

@@ -220,15 +220,14 @@ GUIDED = dataclasses.replace(DEFAULT, guidance_kzd=0.6, guidance_tau=0.5)
 #: fourth 2026-12-25 session): the MPC's small depth weight left a slow depth error.  On seeds
 #: 20-59 0.173 / 0.170 m against 0.193 / 0.191, the dive unchanged; always on it steepened the
 #: dive.  Cost: fin lift x0.25 in waves 0.480 / 0.461 against 0.399 / 0.324 m (seeds 0-9).
-#: Why the forecast rings with half the observer's damping (forecast_zeta_scale 0.5; sixth
-#: 2026-12-25 session): the fitted zeta (0.19 / 0.21) makes the forecast die out within a few
-#: seconds.  Seeds 20-39: scale 1 / 0.7 / 0.5 / 0.25 / 0 gave 0.178 / 0.176, 0.176 / 0.175,
-#: 0.176 / 0.174, 0.177 / 0.175, 0.180 / 0.175 m; held out (1000-1019) 0.168 / 0.158 against
-#: 0.173 / 0.161, fin x0.25 (seeds 0-9) 0.472 / 0.447 against 0.480 / 0.461.
+#: Why the forecast keeps the observer's damping (forecast_zeta_scale 1; sixth 2026-12-25
+#: session): half of it (0.5) was 1-2 % better in the cases' sea (seeds 0-99 0.171 / 0.167
+#: against 0.174 / 0.169 m, held out 0.171 / 0.166 against 0.174 / 0.168) and with the weak fin,
+#: but 9-10 % worse in Case 2 with the Munk moment x0.25 / x1.5 and -9 N with fin x0.5, where
+#: the default already loses to the PID or is closest to it.
 #: The variants and the cards: docs/controller_design.md.
 WAVES_FORECAST = dataclasses.replace(GUIDED, guidance_kzd=1.2, theta_min_rad=None, theta_max_rad=None,
-                                     move_block=10, guidance_kz=0.8, guidance_depth_band=0.3,
-                                     forecast_zeta_scale=0.5)
+                                     move_block=10, guidance_kz=0.8, guidance_depth_band=0.3)
 
 TUNINGS: dict[str, MpcConfig] = {"paper": PAPER, "default": DEFAULT, "guided": GUIDED}
 
