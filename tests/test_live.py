@@ -213,6 +213,34 @@ def _resolve(types: dict, typ: str, path: str) -> str:
     return typ
 
 
+def test_bridge_logs_a_sample_taken_before_its_clock_at_its_stamp():
+    """Under sim time a stamped message is logged at the latest /clock, or at its own stamp when
+    that is ahead by at most STAMP_LEAD_NS (it was taken before its sample's /clock: once in a
+    CI run); a stamp further ahead, a message without a stamp and /clock itself keep the clock."""
+    from types import SimpleNamespace
+
+    from rclpy.serialization import serialize_message
+
+    from auv_dive_msgs_py.interface import contract as C
+    from auv_dive_msgs_py.interface import convert as cv
+    from auv_dive_sim.live.core import LogClock
+    from auv_dive_sim.nodes.live_bridge import STAMP_LEAD_NS, LiveBridgeNode
+
+    logged = []
+    fake = SimpleNamespace(server=SimpleNamespace(log=lambda topic, data, t: logged.append((topic, t))),
+                           clock=LogClock(True), fresh=lambda topic, data: True)
+    est = LiveBridgeNode._cb(fake, C.STATE_ESTIMATE)
+    ref = LiveBridgeNode._cb(fake, C.REFERENCE)
+    fake.clock.on_clock(620_000_000)
+    for t in (630_000_000, 620_000_000, 610_000_000, 620_000_000 + STAMP_LEAD_NS,
+              620_000_000 + STAMP_LEAD_NS + 10_000_000):
+        est(serialize_message(cv.odometry_msg(t, [0.0, 0.0, 5.0, 0.0])))
+    ref(serialize_message(cv.reference_msg(990_000_000, 5.0, 0.0)))
+    assert [t for _, t in logged] == [630_000_000, 620_000_000, 620_000_000, 620_000_000 + STAMP_LEAD_NS,
+                                      620_000_000, 620_000_000]
+    assert fake.clock.now_ns() == 620_000_000          # the run's clock itself is not moved
+
+
 def test_layout_paths_exist_in_the_served_schemas():
     """Every message path of docs/foxglove_layout.json is on a channel the bridge serves and names a field
     of its advertised schema (plots: a number); the layout shows depth + sea surface, pitch, the elevator

@@ -34,6 +34,10 @@ DISTURBANCE_STATE = '/auv/disturbance_state'
 MPC_DIAGNOSTICS = '/auv/mpc/diagnostics'
 OBSERVER_DIAGNOSTICS = '/auv/observer/diagnostics'
 SIM_DIAGNOSTICS = '/auv/sim/diagnostics'
+#: The topics with one message per sample, stamped with the sample's time (/clock: its own
+#: value; the others: their header stamp).
+STAMPED_TOPICS = (CLOCK, MEASUREMENT, GROUND_TRUTH, WAVE_WRENCH, SEA_SURFACE, STATE_ESTIMATE, ELEVATOR_CMD,
+                  WAVE_ESTIMATE, DISTURBANCE_STATE)
 
 ELEVATOR_JOINT = 'elevator'
 #: The fin-effectiveness estimate F^ (auv_dive_observer.fin_effectiveness), the last joint of

@@ -90,9 +90,7 @@ from auv_dive_msgs_py.interface.contract import SCENARIO_RECORD  # noqa: E402
 #: Reader queue depth per topic (50 s of a 100 Hz topic).
 RECORDER_DEPTH = 5000
 #: The topics the sim's 'expect:' counts cover (one message per stamp), by their message class.
-STAMPED = {t: C.type_class(C.TOPICS[t].type) for t in (C.CLOCK, C.MEASUREMENT, C.GROUND_TRUTH, C.WAVE_WRENCH,
-                                                     C.SEA_SURFACE, C.STATE_ESTIMATE, C.ELEVATOR_CMD,
-                                                     C.WAVE_ESTIMATE, C.DISTURBANCE_STATE)}
+STAMPED = {t: C.type_class(C.TOPICS[t].type) for t in C.STAMPED_TOPICS}
 
 
 class RecorderNode(Node):
