@@ -223,8 +223,8 @@ def test_bridge_logs_a_sample_taken_before_its_clock_at_its_stamp():
 
     from auv_dive_msgs_py.interface import contract as C
     from auv_dive_msgs_py.interface import convert as cv
-    from auv_dive_sim.live.core import LogClock
-    from auv_dive_sim.nodes.live_bridge import STAMP_LEAD_NS, LiveBridgeNode
+    from auv_dive_sim.live.core import STAMP_LEAD_NS, LogClock
+    from auv_dive_sim.nodes.live_bridge import LiveBridgeNode
 
     logged = []
     fake = SimpleNamespace(server=SimpleNamespace(log=lambda topic, data, t: logged.append((topic, t))),

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.linalg import expm
@@ -277,7 +277,7 @@ class LoadModel:
         """The same model at sample time ``Ts``; ``zeta_scale`` multiplies each oscillator's
         damping ratio (the MPC's forecast, ``MpcConfig.forecast_zeta_scale``)."""
         osc = self.oscillators if zeta_scale == 1.0 else tuple(
-            Oscillator(o.name, o.omega0, o.zeta * zeta_scale, o.sigma) for o in self.oscillators)
+            replace(o, zeta=o.zeta * zeta_scale) for o in self.oscillators)
         return LoadModel(Ts, osc, self.bias, self.bias_rw, self.unmodelled_std)
 
     def to_json(self) -> dict:

@@ -114,6 +114,11 @@ def channel_table(topics: Optional[Dict[str, str]] = None) -> List[ChannelSpec]:
     return [ChannelSpec(t, typ, message_definition(typ)) for t, typ in topics.items()]
 
 
+#: How far ahead of the latest /clock a sample's own stamp may set its log time
+#: (``LogClock.message_ns``): ten 10 ms steps; a stamp further ahead gets the clock.
+STAMP_LEAD_NS = 100_000_000
+
+
 class LogClock:
     """Log time (ns) of a message on the run's clock.
 
@@ -133,6 +138,15 @@ class LogClock:
             return self.sim_ns
         import time
         return time.time_ns()
+
+    def message_ns(self, stamp_ns: int | None) -> int:
+        """Log time of a message stamped ``stamp_ns`` (None: no stamp): ``now_ns``, or under
+        sim time the stamp when it is ahead by at most STAMP_LEAD_NS (a sample's message taken
+        before that sample's /clock; a foreign stamp cannot move it far).  The clock is not moved."""
+        now = self.now_ns()
+        if self.sim_time and stamp_ns is not None and now < stamp_ns <= now + STAMP_LEAD_NS:
+            return int(stamp_ns)
+        return now
 
 
 class Pacer:

@@ -12,8 +12,8 @@ time = the run's clock (``live.core.LogClock``): under ``use_sim_time`` the late
 /clock (a lockstep run's sample instants, as the recorder logs them), else the system
 clock; each /clock is also broadcast as the server time.  A sample's message can be taken
 before that sample's /clock (seen once in a CI run: an estimate 10 ms ahead of the latest
-/clock); it is logged at its own stamp when that is at most ``STAMP_LEAD_NS`` ahead.  A byte-identical copy (a
-lockstep retransmission) is not served twice.  Messages are taken as the recorder takes
+/clock); it is logged at its own stamp when that is at most ``live.core.STAMP_LEAD_NS``
+ahead (``LogClock.message_ns``).  A byte-identical copy (a lockstep retransmission) is not served twice.  Messages are taken as the recorder takes
 them (``node.RawTaker``); the WebSocket side runs in the SDK's own threads and queues
 per client, so a slow, vanished or absent client never holds the node up, and the node
 never holds the graph up (it only reads).
@@ -46,9 +46,6 @@ from ..live.core import (DEFAULT_HOST, DEFAULT_PORT, LIMITS_SCHEMA, LIMITS_TOPIC
                          Retransmissions, channel_table, check_host, check_port, limits_message)
 
 NODE_PARAMS = {'port': DEFAULT_PORT, 'host': DEFAULT_HOST}
-#: How far ahead of the latest /clock a sample's own stamp may set its log time (module doc):
-#: ten 10 ms steps; a stamp further ahead (not the run's, or a clock far behind) gets the clock.
-STAMP_LEAD_NS = 100_000_000
 
 
 class LiveBridgeNode(Node):
@@ -98,17 +95,13 @@ class LiveBridgeNode(Node):
 
         def on_msg(data, info=None):
             if fresh(topic, data):
-                now = clock.now_ns()
-                if cls is not None and clock.sim_time:
-                    # taken before the /clock of its own sample: logged at its stamp, never more
-                    # than STAMP_LEAD_NS ahead of the clock (a foreign stamp cannot move it far)
+                stamp = None
+                if cls is not None and clock.sim_time:     # the stamp only matters under sim time
                     try:
-                        t = fc.stamp_from_cdr(data, cls)
+                        stamp = fc.stamp_from_cdr(data, cls)
                     except nc.BadInput:
-                        t = now
-                    if now < t <= now + STAMP_LEAD_NS:
-                        now = t
-                server.log(topic, data, now)
+                        pass   # not ours to judge: the recorder reports malformed messages
+                server.log(topic, data, clock.message_ns(stamp))
         return on_msg
 
     def run(self, stop) -> int:
